@@ -45,6 +45,7 @@ setup(
         "opencv-python-headless>=4.8",
         "scikit-image>=0.21",
         "numba>=0.59",
+        "tqdm>=4.60",
     ],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels. ros-wheels-bootstrapper installs a .pth hook that puts

@@ -1,0 +1,50 @@
+"""``ptpnet``: one entry point with a verb for each job.
+
+Each verb lives in its own module ``ptpnet_core.cli.<verb>`` exposing ``add_parser(subparsers)``,
+which registers the verb and sets ``func``. Verb modules import their heavy dependencies inside
+``func`` so that ``ptpnet --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ptpnet_core.errors import PtpnetError
+
+VERB_MODULES = ("shoes", "render", "capture", "plan", "judge", "experiments", "bench", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ptpnet",
+        description="Pixels to Plans: shoes, rendering, the RRT expert, datasets, training, "
+                    "evaluation, experiments, benchmarks and the simulated cell.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="VERB")
+    for name in VERB_MODULES:
+        try:
+            module = importlib.import_module(f"ptpnet_core.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"ptpnet_core.cli.{name}":
+                raise
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one verb; a ``PtpnetError`` is reported as one line on stderr with exit code 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except PtpnetError as exc:
+        print(f"ptpnet {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""``ptpnet bench TARGET``: benchmarks. Each target is ``ptpnet_core.benchmarks.<target>.run``,
+a function of the parsed arguments returning a dict of figures (medians, rates, peak memory)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+from ptpnet_core.cli.output import print_json, print_table
+
+TARGETS = {
+    "render": "views per second at 640x480 and the 216-view rig capture time",
+    "plan": "RRT expert plan time, success rate and collision checks per second",
+    "inference": "PtPNet latency at batch 1, compact and densenet169 in one run",
+}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="run a benchmark and print its figures",
+                       description="Benchmarks: " + "; ".join(f"{k}: {v}"
+                                                              for k, v in TARGETS.items()))
+    p.add_argument("target", choices=sorted(TARGETS))
+    p.add_argument("--n", type=int, default=None, help="repetitions (target-specific default)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    module = importlib.import_module(f"ptpnet_core.benchmarks.{args.target}")
+    figures = module.run(args)
+    if args.json:
+        print_json(figures)
+    else:
+        print_table([{"figure": k, "value": v} for k, v in figures.items()
+                     if not isinstance(v, (dict, list))])
+    return 0
