@@ -1,4 +1,4 @@
-"""ptpnet core: everything that is not ROS (geometry, camera, shoes, rendering, planning, learning).
+"""ptpnet core: all that is not ROS (geometry, camera, shoes, rendering, planning, learning).
 
 This package never imports rclpy or ROS message packages.
 """
