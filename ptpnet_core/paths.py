@@ -15,8 +15,11 @@ _PACKAGE_DIR = Path(__file__).resolve().parent
 def _share_candidates(folder: str) -> list[Path]:
     # Source checkout (pip -e) first, then colcon/pip install prefixes.
     candidates = [_PACKAGE_DIR.parent / folder]
-    for prefix in (_PACKAGE_DIR.parents[3], Path(sys.prefix)):
-        candidates.append(prefix / "share" / "ptpnet_ros" / folder)
+    # An install puts the package in <prefix>/lib/pythonX.Y/site-packages/ptpnet_core.
+    prefixes = [Path(sys.prefix)]
+    if len(_PACKAGE_DIR.parents) > 3:
+        prefixes.insert(0, _PACKAGE_DIR.parents[3])
+    candidates += [prefix / "share" / "ptpnet_ros" / folder for prefix in prefixes]
     return candidates
 
 
