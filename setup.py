@@ -46,6 +46,7 @@ setup(
         "scikit-image>=0.21",
         "numba>=0.59",
         "tqdm>=4.60",
+        "torch>=2.2",
     ],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels. ros-wheels-bootstrapper installs a .pth hook that puts
