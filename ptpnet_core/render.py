@@ -17,7 +17,9 @@ the per-face albedos) and call its ``render``; ``render()`` is the one-shot conv
 
 from __future__ import annotations
 
+import itertools
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numba
@@ -192,9 +194,16 @@ class SceneRenderer:
     and shades.
     """
 
-    def __init__(self, scene: Scene, camera: PinholeCamera) -> None:
+    def __init__(self, scene: Scene, camera: PinholeCamera, threads: int = 1) -> None:
+        """:param threads: threads shading each view. More than one pays only on idle cores
+            (the shading pass splits into row bands; rasterising and noise stay serial).
+        :raises RenderError: for an empty mesh or ``threads`` < 1.
+        """
+        if threads < 1:
+            raise RenderError(f"threads must be >= 1, got {threads}")
         self.scene = scene
         self.camera = camera
+        self.threads = int(threads)
         meshes = [scene.shoe.mesh] + [d.mesh for d in scene.distractors]
         materials = [scene.material] + [d.material for d in scene.distractors]
         self._object_poses = [scene.T_W_shoe] + [d.T_W_object for d in scene.distractors]
@@ -275,17 +284,34 @@ class SceneRenderer:
         R_cW = T_camera_W[:3, :3]
         light = np.concatenate([R_cW @ np.asarray(lighting.direction),
                                 [lighting.ambient, lighting.diffuse], lighting.rgb])
-        _composite(zbuf, fbuf, normals_cam, self._face_albedo, self._face_object,
-                   self._object_specular, self._object_shininess, self._object_cutoff,
-                   cam.fx, cam.fy, cam.cx, cam.cy,
-                   np.ascontiguousarray(R_cW[:, 2]), float(R_cW[:, 2] @ T_camera_W[:3, 3]),
-                   np.ascontiguousarray(T_W_camera[:3, :3]),
-                   np.ascontiguousarray(T_W_camera[:3, 3]), self._table_params, self._texture,
-                   light, self._background, color, gray, depth, cosi, mask)
+        args = (zbuf, fbuf, normals_cam, self._face_albedo, self._face_object,
+                self._object_specular, self._object_shininess, self._object_cutoff,
+                cam.fx, cam.fy, cam.cx, cam.cy,
+                np.ascontiguousarray(R_cW[:, 2]), float(R_cW[:, 2] @ T_camera_W[:3, 3]),
+                np.ascontiguousarray(T_W_camera[:3, :3]),
+                np.ascontiguousarray(T_W_camera[:3, 3]), self._table_params, self._texture,
+                light, self._background, color, gray, depth, cosi, mask)
+        _in_row_bands(_composite, args, height, self.threads)
         depth_noisy = depth if noise is None else noise.apply(depth, cosi, rng)
         return Frame(color=color, gray=gray, depth_m=depth_noisy, depth_clean_m=depth, mask=mask,
                      cos_incidence=cosi, T_camera_shoe=T_camera_W @ poses[0],
                      T_camera_W=T_camera_W, camera=cam)
+
+
+def _in_row_bands(kernel, args: tuple, height: int, threads: int) -> None:
+    """Run ``kernel(*args, row_start, row_stop)`` over ``height`` rows split into ``threads``
+    bands. The kernels release the GIL, so the bands run concurrently; the threads live only
+    for this call (nothing persists to break a later fork, unlike a pool)."""
+    if threads <= 1:
+        kernel(*args, 0, height)
+        return
+    bands = list(itertools.pairwise(int(b) for b in np.linspace(0, height, threads + 1)))
+    workers = [threading.Thread(target=kernel, args=(*args, a, b)) for a, b in bands[1:]]
+    for worker in workers:
+        worker.start()
+    kernel(*args, *bands[0])
+    for worker in workers:
+        worker.join()
 
 
 def render(scene: Scene, camera: PinholeCamera, T_camera_W: np.ndarray,
@@ -389,16 +415,17 @@ def _shade(albedo_r, albedo_g, albedo_b, nx, ny, nz, vx, vy, vz, light, specular
 @numba.njit(cache=True, nogil=True, fastmath=_FASTMATH)
 def _composite(zbuf, fbuf, normals, face_albedo, face_object, obj_specular, obj_shininess,
                obj_cutoff, fx, fy, cx, cy, table_n, table_k, R_Wc, t_Wc, table_params, texture,
-               light, background, color, gray, depth, cosi, mask):
-    """Per pixel: intersect the table plane analytically, keep the nearer of table and mesh,
-    shade it and write colour, luma, depth, |cos incidence| and the shoe mask."""
-    height, width = zbuf.shape
+               light, background, color, gray, depth, cosi, mask, row_start, row_stop):
+    """Per pixel of rows [row_start, row_stop): intersect the table plane analytically, keep the
+    nearer of table and mesh, shade it and write colour, luma, depth, |cos incidence| and the
+    shoe mask. Rows are independent, so bands of rows may run in parallel threads."""
+    width = zbuf.shape[1]
     half_x, half_y, res = table_params[0], table_params[1], table_params[2]
     table_spec, table_shin, table_cutoff = table_params[3], table_params[4], table_params[5]
     inv_res = 1.0 / res
     inv_255 = 1.0 / 255.0
     tex_rows, tex_cols = texture.shape[0], texture.shape[1]
-    for r in range(height):
+    for r in range(row_start, row_stop):
         dy = (r - cy) / fy
         for c in range(width):
             dx = (c - cx) / fx

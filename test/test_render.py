@@ -353,6 +353,19 @@ def test_shoe_pose_override_equals_a_scene_with_that_pose():
     np.testing.assert_allclose(a.T_camera_shoe, b.T_camera_shoe)
 
 
+def test_threaded_shading_gives_the_same_frame():
+    rng = np.random.default_rng(8)
+    scene = random_scene(resolve_shoe("sneaker_002"), rng, distractors=2)
+    T_camera_W = _random_view(rng)
+    frames = [SceneRenderer(scene, CAMERA, threads=t).render(T_camera_W, np.random.default_rng(0),
+                                                              noise=_noise())
+              for t in (1, 3)]
+    for field in ("color", "gray", "depth_m", "depth_clean_m", "mask", "cos_incidence"):
+        np.testing.assert_array_equal(getattr(frames[0], field), getattr(frames[1], field))
+    with pytest.raises(RenderError, match="threads must be >= 1, got 0"):
+        SceneRenderer(scene, CAMERA, threads=0)
+
+
 def test_same_seed_gives_the_same_frame():
     shoe = resolve_shoe("boot_000")
     frames = []

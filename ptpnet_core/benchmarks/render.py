@@ -6,7 +6,8 @@ textured table, depth noise on):
 - ``jit_warmup_s``: the first render of the process (numba compiling, or loading its cache).
 - ``render_ms_median``: median time of one view, over ``--n`` timed views (default 200) from
   varying camera poses, after the warm-up.
-- ``views_per_s``: ``--n`` views divided by the median wall time of 3 such runs.
+- ``views_per_s``: ``--n`` views divided by the median wall time of 3 such runs (one thread).
+- ``views_per_s_2_threads``: one run of the same views with shading split over two threads.
 - ``capture_216_s``: one full rig capture (3 cameras × 72 stops) including writing the PNGs
   and the manifest to a temporary folder.
 - ``peak_rss_mb``: the process's peak resident set size, from ``resource.getrusage`` (ru_maxrss).
@@ -72,6 +73,14 @@ def run(args: argparse.Namespace) -> dict:
                            noise=noise)
         capture_s = time.perf_counter() - start
 
+    # The same views with the shading pass split over two threads (pays only on idle cores).
+    threaded = SceneRenderer(scene, camera, threads=2)
+    threaded.render(poses[0], rng, noise)
+    run_start = time.perf_counter()
+    for T_camera_W in poses:
+        threaded.render(T_camera_W, rng, noise)
+    threaded_s = time.perf_counter() - run_start
+
     return {
         "shoe": shoe.name,
         "faces": len(shoe.mesh.faces),
@@ -83,6 +92,7 @@ def run(args: argparse.Namespace) -> dict:
         "render_ms_median": 1000 * float(np.median(per_view)),
         "render_ms_p95": 1000 * float(np.percentile(per_view, 95)),
         "views_per_s": n / float(np.median(run_s)),
+        "views_per_s_2_threads": n / threaded_s,
         "capture_views": len(manifest.views),
         "capture_216_s": capture_s,
         "peak_rss_mb": _peak_rss_mb(),
