@@ -13,7 +13,8 @@ import sys
 
 from ptpnet_core.errors import PtpnetError
 
-VERB_MODULES = ("shoes", "render", "capture", "plan", "judge", "experiments", "bench", "demo")
+VERB_MODULES = ("shoes", "render", "capture", "plan", "dataset", "judge", "experiments", "bench",
+                "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,6 +45,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # Output piped into `head` and the like: stop quietly, as Unix tools do.
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":
