@@ -6,6 +6,8 @@ textured table, depth noise on):
 - ``jit_warmup_s``: the first render of the process (numba compiling, or loading its cache).
 - ``render_ms_median``: median time of one view, over ``--n`` timed views (default 200) from
   varying camera poses, after the warm-up.
+- ``render_cpu_ms_median``: median CPU time of this thread per view: on a shared machine it
+  stays near the unloaded cost while wall time grows with the load (``load_average_1min``).
 - ``views_per_s``: ``--n`` views divided by the median wall time of 3 such runs (one thread).
 - ``views_per_s_2_threads``: one run of the same views with shading split over two threads.
 - ``capture_216_s``: one full rig capture (3 cameras × 72 stops) including writing the PNGs
@@ -16,6 +18,7 @@ textured table, depth noise on):
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import tempfile
@@ -58,12 +61,13 @@ def run(args: argparse.Namespace) -> dict:
     renderer.render(poses[0], rng, noise)
     jit_warmup_s = time.perf_counter() - start
 
-    per_view, run_s = [], []
+    per_view, per_view_cpu, run_s = [], [], []
     for _ in range(RUNS):
         run_start = time.perf_counter()
         for T_camera_W in poses:
-            view_start = time.perf_counter()
+            view_start, cpu_start = time.perf_counter(), time.thread_time()
             renderer.render(T_camera_W, rng, noise)
+            per_view_cpu.append(time.thread_time() - cpu_start)
             per_view.append(time.perf_counter() - view_start)
         run_s.append(time.perf_counter() - run_start)
 
@@ -91,6 +95,8 @@ def run(args: argparse.Namespace) -> dict:
         "scene_prepare_s": prepare_s,
         "render_ms_median": 1000 * float(np.median(per_view)),
         "render_ms_p95": 1000 * float(np.percentile(per_view, 95)),
+        "render_cpu_ms_median": 1000 * float(np.median(per_view_cpu)),
+        "load_average_1min": os.getloadavg()[0],
         "views_per_s": n / float(np.median(run_s)),
         "views_per_s_2_threads": n / threaded_s,
         "capture_views": len(manifest.views),
