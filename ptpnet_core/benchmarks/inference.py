@@ -2,8 +2,9 @@
 
 Random weights (latency does not depend on them). Each figure is the median, and the 95th
 percentile, over ``--n`` timed repetitions after warm-up, under ``torch.inference_mode`` with
-channels_last tensors, at the thread count torch uses here. DenseNet-169 gets at most 20
-repetitions since each takes a few hundred milliseconds on a small CPU.
+channels_last tensors, on the CPU at 1 thread and at torch's default count (see ``run``).
+DenseNet-169 gets at most 10 repetitions since each takes a few hundred milliseconds on a small
+CPU. ``args.device`` (when a caller sets it) picks ``cuda``.
 """
 
 from __future__ import annotations
@@ -20,24 +21,37 @@ from ptpnet_core.models.unet import UNet, UNetConfig
 from ptpnet_core.predictor import TrajectoryPredictor, resolve_device
 
 DEFAULT_N = 50
-WARMUP = 5
+WARMUP = 3
+PAPER_MAX_N = 10
 FRAME_SIZE = (480, 640)
 
 
-def _time(fn: Callable[[], object], n: int, device: torch.device) -> tuple[float, float]:
-    """Median and 95th percentile of ``fn``'s wall time in milliseconds."""
-    for _ in range(WARMUP):
-        fn()
-    times = []
-    for _ in range(n):
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        times.append((time.perf_counter() - start) * 1e3)
-    return float(np.median(times)), float(np.percentile(times, 95))
+def _interleaved(workloads: dict[str, tuple[Callable[[], object], int]],
+                 device: torch.device) -> dict[str, tuple[float, float]]:
+    """Median and 95th percentile wall time (ms) of each ``name: (fn, repetitions)``.
+
+    The workloads take turns, one call each per round, so that a load change on a shared
+    machine hits all of them alike and their ratio stays meaningful.
+    """
+    times: dict[str, list[float]] = {name: [] for name in workloads}
+    rounds = max(reps for _, reps in workloads.values())
+    with torch.inference_mode():
+        for fn, _ in workloads.values():
+            for _ in range(WARMUP):
+                fn()
+        for r in range(rounds):
+            for name, (fn, reps) in workloads.items():
+                if r >= reps:
+                    continue
+                if device.type == "cuda":
+                    torch.cuda.synchronize(device)
+                start = time.perf_counter()
+                fn()
+                if device.type == "cuda":
+                    torch.cuda.synchronize(device)
+                times[name].append((time.perf_counter() - start) * 1e3)
+    return {name: (float(np.median(t)), float(np.percentile(t, 95)))
+            for name, t in times.items()}
 
 
 def _inputs(size: tuple[int, int], channels: int, device: torch.device,
@@ -46,56 +60,66 @@ def _inputs(size: tuple[int, int], channels: int, device: torch.device,
     return x.to(device).contiguous(memory_format=torch.channels_last)
 
 
-def _net_latency(config: PtPNetConfig, n: int, device: torch.device,
-                 gen: torch.Generator) -> tuple[float, float]:
+def _net_call(config: PtPNetConfig, device: torch.device,
+              gen: torch.Generator) -> Callable[[], object]:
     model = PtPNet(config).eval().to(device).to(memory_format=torch.channels_last)
     gray, depth = (_inputs(config.input_size, 1, device, gen) for _ in range(2))
-    with torch.inference_mode():
-        return _time(lambda: model(gray, depth), n, device)
+    return lambda: model(gray, depth)
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Figures: ``compact_ms``, ``densenet169_ms``, ``speedup``, ``unet_ms``,
-    ``compact_predict_ms`` (a whole 480×640 frame through ``TrajectoryPredictor``: validation,
-    preprocessing, network, SO(3) projection), each with a ``*_p95_ms``, plus ``threads``,
-    ``device``, ``n`` and the input sizes."""
-    n = args.n or DEFAULT_N
-    device = resolve_device(getattr(args, "device", None) or "cpu")
-    torch.manual_seed(args.seed)
-    gen = torch.Generator().manual_seed(args.seed)
-    compact, paper, unet_config = PtPNetConfig.compact(), PtPNetConfig(), UNetConfig()
-
-    compact_ms, compact_p95 = _net_latency(compact, n, device, gen)
-    paper_ms, paper_p95 = _net_latency(paper, min(n, 20), device, gen)
-
+def _measure(n: int, device: torch.device, seed: int) -> dict:
+    gen = torch.Generator().manual_seed(seed)
+    compact, unet_config = PtPNetConfig.compact(), UNetConfig()
     unet = UNet(unet_config).eval().to(device).to(memory_format=torch.channels_last)
     image = _inputs(unet_config.input_size, 2, device, gen)
-    with torch.inference_mode():
-        unet_ms, unet_p95 = _time(lambda: unet(image), n, device)
-
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
     gray_u8 = rng.integers(0, 256, FRAME_SIZE, dtype=np.uint8)
     depth_m = rng.uniform(0.4, 1.0, FRAME_SIZE).astype(np.float32)
     mask = np.zeros(FRAME_SIZE, dtype=bool)
     mask[120:360, 160:480] = True
     predictor = TrajectoryPredictor(PtPNet(compact), device)
-    predict_ms, predict_p95 = _time(lambda: predictor.predict(gray_u8, depth_m, mask), n,
-                                    device)
+    figures = _interleaved({
+        "compact": (_net_call(compact, device, gen), n),
+        "densenet169": (_net_call(PtPNetConfig(), device, gen), min(n, PAPER_MAX_N)),
+        "unet": (lambda: unet(image), n),
+        "compact_predict": (lambda: predictor.predict(gray_u8, depth_m, mask), n),
+    }, device)
+    out = {}
+    for name, (median, p95) in figures.items():
+        out[f"{name}_ms"] = median
+        out[f"{name}_p95_ms"] = p95
+    out["speedup"] = out["densenet169_ms"] / out["compact_ms"]
+    return out
 
+
+def run(args: argparse.Namespace) -> dict:
+    """Figures: ``compact_ms``, ``densenet169_ms``, ``speedup``, ``unet_ms``,
+    ``compact_predict_ms`` (a whole 480×640 frame through ``TrajectoryPredictor``: validation,
+    preprocessing, network, SO(3) projection), each with a ``*_p95_ms``, measured on the CPU at
+    1 thread and at torch's default thread count; the top-level figures are those of the thread
+    count with the faster compact network (``threads``), and ``by_threads`` holds all. On a
+    busy small CPU, one thread is often much faster than several that wait for each other.
+    """
+    n = args.n or DEFAULT_N
+    device = resolve_device(getattr(args, "device", None) or "cpu")
+    torch.manual_seed(args.seed)
+    default_threads = torch.get_num_threads()
+    counts = [default_threads] if device.type == "cuda" else sorted({1, default_threads})
+    by_threads = {}
+    try:
+        for threads in counts:
+            torch.set_num_threads(threads)
+            by_threads[threads] = _measure(n, device, args.seed)
+    finally:
+        torch.set_num_threads(default_threads)
+    best = min(by_threads, key=lambda t: by_threads[t]["compact_ms"])
     return {
-        "compact_ms": compact_ms,
-        "compact_p95_ms": compact_p95,
-        "densenet169_ms": paper_ms,
-        "densenet169_p95_ms": paper_p95,
-        "speedup": paper_ms / compact_ms,
-        "unet_ms": unet_ms,
-        "unet_p95_ms": unet_p95,
-        "compact_predict_ms": predict_ms,
-        "compact_predict_p95_ms": predict_p95,
-        "threads": torch.get_num_threads(),
+        **by_threads[best],
+        "threads": best,
         "device": str(device),
         "n": n,
-        "compact_input": list(compact.input_size),
-        "densenet169_input": list(paper.input_size),
-        "unet_input": list(unet_config.input_size),
+        "compact_input": list(PtPNetConfig.compact().input_size),
+        "densenet169_input": list(PtPNetConfig().input_size),
+        "unet_input": list(UNetConfig().input_size),
+        "by_threads": {str(t): figures for t, figures in by_threads.items()},
     }

@@ -9,15 +9,17 @@ frame, metres, rotation row-major and not yet projected onto SO(3)).
 Two backbones:
 
 * ``"densenet169"``: the paper's, at 224×224.
-* ``"compact"``: ``densenet.COMPACT`` at 96×128, for the CPU. Measured at batch 1 on this
-  project's 2-core CPU, both streams, ``torch.inference_mode``, 2 threads: two DenseNet-169
-  streams at 224×224 ≈ 155 ms with channels_last (≈ 260 ms without); candidates for the compact
-  stream pair at 96×128 with channels_last: growth 16 / blocks (3, 4, 4) ≈ 4.8 ms (chosen),
-  growth 12 / (4, 6, 6) ≈ 6.8 ms, growth 16 / (4, 8, 8) ≈ 8.7 ms, growth 24 / (3, 6, 6) ≈ 10 ms;
-  the chosen net at 120×160 ≈ 6.1 ms. The chosen one leaves a 3× margin under the 15 ms budget
-  for a loaded machine and is ≈ 30× faster than DenseNet-169. channels_last gave 25–35 %;
-  the thread count (1 or 2) made little difference at this size. ``ptpnet bench inference``
-  measures it again.
+* ``"compact"``: ``densenet.COMPACT`` at 96×128, for the CPU.
+
+Choosing the compact backbone (batch 1, both streams, ``torch.inference_mode``, channels_last,
+this project's 2-core CPU while otherwise idle): two DenseNet-169 streams at 224×224 take
+≈ 155 ms at 2 threads (≈ 230–260 ms at 1 thread or without channels_last). Compact candidates at
+96×128: growth 16 / blocks (3, 4, 4) ≈ 4.7 ms (chosen), growth 12 / (4, 6, 6) ≈ 6.8 ms,
+growth 16 / (4, 8, 8) ≈ 8.7 ms, growth 24 / (3, 6, 6) ≈ 10 ms; the chosen one at 120×160
+≈ 6.1 ms. It leaves a 3× margin under the 15 ms budget and is ≈ 30× faster than DenseNet-169.
+What helped: channels_last (25–35 %). One or two threads are equal on an idle machine, but when
+other processes share the two cores two threads wait for each other (medians 10× worse, p95 over
+a second) while one thread stays at 7–14 ms. ``ptpnet bench inference`` measures both.
 """
 
 from __future__ import annotations
