@@ -1,0 +1,801 @@
+"""Robot kinematics with pinocchio: the arm of ``config/robot.yaml`` (a UR5 from
+example-robot-data) carrying the hook, forward kinematics of the hook tool frame E, damped
+least-squares IK, Cartesian-path IK for a 9-waypoint hook trajectory, and the camera calibration.
+
+Frames: ``base_link`` is the robot base (z up, the table top is the plane z = 0); ``tool0`` is the
+flange; E is the hook tool frame of ``config/hook.yaml``. ``T_base_E`` maps E to base_link.
+Joint vectors are (6,) radians in the order of ``RobotModel.joint_names``.
+
+A ``RobotModel`` owns one pinocchio ``Data`` that every call reuses, so one instance must not be
+used from two threads at once (make one per thread).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
+from ptpnet_core.paths import config_dir
+from ptpnet_core.se3 import is_rotation, make_transform, quaternion_to_matrix
+
+_ROBOT_FIELDS = ("urdf", "base_frame", "flange_frame", "joint_names", "position_lower",
+                 "position_upper", "max_velocity", "max_acceleration", "max_jerk", "home", "ik")
+_IK_FIELDS = ("max_iterations", "first_waypoint_iterations", "position_tolerance_m",
+              "rotation_tolerance_deg", "max_joint_step_rad", "min_segment_m", "densify_share",
+              "first_waypoint_restarts")
+#: Name of the pinocchio frame added for the hook tool frame E.
+TOOL_FRAME = "hook_E"
+_EYE3 = np.eye(3)
+_EYE6 = np.eye(6)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+class UnreachableError(PtpnetError):
+    """A waypoint of a hook trajectory (or the path to it) has no IK solution: out of reach, at a
+    joint limit, no convergence, or a branch flip between consecutive path points."""
+
+
+class IKStatus(enum.Enum):
+    """Outcome of :meth:`RobotModel.solve_ik`."""
+
+    SUCCESS = "success"
+    OUT_OF_REACH = "out of reach"
+    JOINT_LIMIT = "joint limit"
+    NO_CONVERGENCE = "no convergence"
+
+
+@dataclass(frozen=True, eq=False)
+class IKResult:
+    """One IK solve.
+
+    :param status: why it ended (``IKStatus.SUCCESS`` when both errors are within tolerance).
+    :param q: (6,) best joint vector found, radians, within the joint limits.
+    :param position_error_m: distance between the reached and the asked origin of E.
+    :param rotation_error_rad: geodesic angle between the reached and the asked orientation.
+    :param iterations: Levenberg–Marquardt iterations used.
+    :param reason: a sentence for people (empty on success).
+    """
+
+    status: IKStatus
+    q: np.ndarray
+    position_error_m: float
+    rotation_error_rad: float
+    iterations: int
+    reason: str
+
+    @property
+    def success(self) -> bool:
+        return self.status is IKStatus.SUCCESS
+
+
+@dataclass(frozen=True, eq=False)
+class JointLimits:
+    """Per-joint limits, each (6,): positions (rad), velocity (rad/s), acceleration (rad/s²) and
+    jerk (rad/s³), the last three positive.
+
+    :raises ConfigError: on a wrong shape, non-finite value, lower ≥ upper or a non-positive
+        derivative limit.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = None
+        for name in ("lower", "upper", "velocity", "acceleration", "jerk"):
+            value = np.array(getattr(self, name), dtype=np.float64)
+            if value.ndim != 1 or (n is not None and value.shape[0] != n):
+                raise ConfigError(f"joint limit '{name}' must be a vector of {n or 'n'} numbers, "
+                                  f"got shape {value.shape}")
+            n = value.shape[0]
+            if not np.isfinite(value).all():
+                raise ConfigError(f"joint limit '{name}' must be finite, got {value.tolist()}")
+            if name in ("velocity", "acceleration", "jerk") and (value <= 0).any():
+                raise ConfigError(f"joint limit '{name}' must be positive, got {value.tolist()}")
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        if (self.lower >= self.upper).any():
+            raise ConfigError(f"joint position limits need lower < upper, got lower "
+                              f"{self.lower.tolist()} and upper {self.upper.tolist()}")
+
+    @property
+    def dof(self) -> int:
+        return int(self.lower.shape[0])
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """IK tunables (``ik:`` in robot.yaml).
+
+    :param max_iterations: iterations for one pose seeded near its solution.
+    :param first_waypoint_iterations: iterations for the first waypoint, whose seed (the current
+        joint state) may be far from it.
+    :param position_tolerance_m: success bound on the position error of E.
+    :param rotation_tolerance_deg: success bound on the rotation error of E, degrees.
+    :param max_joint_step_rad: largest change of any joint between consecutive dense path
+        points; a larger one that does not shrink when the step is subdivided is a branch flip.
+    :param min_segment_m: Cartesian length (translation plus 0.1 m per radian) below which a path
+        step is not subdivided further.
+    :param first_waypoint_restarts: extra seeds (the start state perturbed, from a fixed
+        generator) tried for the first waypoint when the start state itself does not converge;
+        the solution nearest the start state wins.
+    :param densify_share: share of the path's deviation bound that the joint-space lines
+        between dense points may use; the rest is left to the timing, whose pass-through
+        motion rounds the path a little more.
+    """
+
+    max_iterations: int = 60
+    first_waypoint_iterations: int = 300
+    position_tolerance_m: float = 0.0005
+    rotation_tolerance_deg: float = 0.2
+    max_joint_step_rad: float = 0.5
+    min_segment_m: float = 0.0005
+    densify_share: float = 0.5
+    first_waypoint_restarts: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("max_iterations", "first_waypoint_iterations", "first_waypoint_restarts"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"ik {name} must be a positive integer, got {value!r}")
+        for name in _IK_FIELDS[2:7]:
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not math.isfinite(value) or value <= 0):
+                raise ConfigError(f"ik {name} must be a positive number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.densify_share > 1.0:
+            raise ConfigError(f"ik densify_share must be in (0, 1], got {self.densify_share}")
+
+
+@dataclass(frozen=True, eq=False)
+class JointPath:
+    """A hook trajectory solved into joint space: dense Cartesian points on the planned
+    piecewise path (translation linear, rotation slerp between waypoints) and their joints.
+
+    :param positions: (M, 6) joint vectors, radians; the joint-space line between consecutive
+        rows keeps E's origin within ``max_dev_m`` of the planned path.
+    :param poses_base: (M, 4, 4) T_base_E targets of the rows of ``positions``.
+    :param segment: (M,) index i of the planned segment [waypoint i, waypoint i+1] each dense
+        point lies on (the last waypoint belongs to the last segment).
+    :param waypoint_rows: (N,) row of ``positions`` that solves each waypoint.
+    :param waypoints_base: (N, 4, 4) the planned waypoints T_base_E.
+    :param q_start: (6,) the joint state the path was seeded from (the robot's current state).
+    :param max_dev_m: the Cartesian deviation bound the path was densified for.
+    :param robot: the model that solved it (its FK verifies the timed trajectory).
+    """
+
+    positions: np.ndarray
+    poses_base: np.ndarray
+    segment: np.ndarray
+    waypoint_rows: np.ndarray
+    waypoints_base: np.ndarray
+    q_start: np.ndarray
+    max_dev_m: float
+    robot: RobotModel
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.robot.joint_names
+
+
+def _fail(path: Path | str, message: str) -> ConfigError:
+    return ConfigError(f"{path}: {message}")
+
+
+def _number_list(data: dict, name: str, n: int, path: Path, kind: str = "robot field"
+                 ) -> np.ndarray:
+    value = data.get(name)
+    if (not isinstance(value, list) or len(value) != n
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            or not all(math.isfinite(v) for v in value)):
+        raise _fail(path, f"{kind} '{name}' must be a list of {n} finite numbers, got "
+                          f"{value!r}")
+    return np.array(value, dtype=np.float64)
+
+
+def _share_roots(package: str) -> list[Path]:
+    """Candidate ``share/<package>`` folders: ROS prefixes, the interpreter's prefix and cmeel's
+    prefix beside every site-packages folder (where example-robot-data's wheel puts it)."""
+    roots: list[Path] = []
+    for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
+        roots += [Path(p) for p in os.environ.get(var, "").split(os.pathsep) if p]
+    roots.append(Path(sys.prefix))
+    for entry in sys.path:
+        site = Path(entry)
+        roots.append(site / "cmeel.prefix")
+        # cmeel appends its own .../cmeel.prefix/lib/pythonX.Y/site-packages to sys.path.
+        if len(site.parents) > 2 and site.parents[2].name == "cmeel.prefix":
+            roots.append(site.parents[2])
+    return [root / "share" / package for root in roots]
+
+
+def resolve_urdf(spec: str, relative_to: Path | None = None) -> Path:
+    """The URDF file named by ``spec``: ``package://<package>/<path>`` (looked up under the
+    ``share/`` folders of ROS prefixes, the Python prefix and the cmeel prefix), an absolute
+    path, or a path relative to ``relative_to``.
+
+    :raises ConfigError: if no such file exists (the message lists where it looked).
+    """
+    if spec.startswith("package://"):
+        package, _, rel = spec[len("package://"):].partition("/")
+        if not package or not rel:
+            raise ConfigError(f"URDF '{spec}' must look like package://<package>/<path>")
+        tried = []
+        for root in _share_roots(package):
+            candidate = root / rel
+            if candidate.is_file():
+                return candidate
+            tried.append(str(root))
+        raise ConfigError(f"cannot find URDF '{spec}': no {rel} under share/{package} in "
+                          f"{', '.join(dict.fromkeys(tried))}")
+    path = Path(spec)
+    if not path.is_absolute() and relative_to is not None:
+        path = relative_to / path
+    if not path.is_file():
+        raise ConfigError(f"URDF file {path} does not exist")
+    return path
+
+
+def _is_rigid(T: np.ndarray, tol: float) -> bool:
+    """Whether a finite (4, 4) array is a rigid transform within ``tol`` (orthonormal rotation
+    with det +1, last row [0 0 0 1]); scalar arithmetic, since it runs for every IK target."""
+    R = T[:3, :3]
+    if np.abs(R.T @ R - _EYE3).max() > tol or np.abs(T[3] - _LAST_ROW).max() > tol:
+        return False
+    det = (R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
+           - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+           + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))
+    return abs(det - 1.0) <= tol
+
+
+def _validate_pose(T: np.ndarray, what: str) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise GeometryError(f"{what} must be a 4x4 transform, got shape {T.shape}")
+    if not np.isfinite(T).all():
+        raise GeometryError(f"{what} contains NaN or inf")
+    if not _is_rigid(T, 1e-5):
+        raise GeometryError(f"{what} is not a rigid transform (rotation not orthonormal with "
+                            f"det +1, or last row not [0 0 0 1])")
+    return T
+
+
+def _distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) distances of points (K, 3) to the segment [a, b] (a point when a = b)."""
+    d = b - a
+    dd = float(d @ d)
+    s = np.zeros(len(p)) if dd == 0.0 else np.clip((p - a) @ d / dd, 0.0, 1.0)
+    return np.linalg.norm(p - (a + s[:, None] * d), axis=1)
+
+
+class _SegmentInterpolator:
+    """Poses on the planned segment from A to B at fractions s: translation linear, rotation
+    along the shortest geodesic R_A·exp(s·log(R_Aᵀ R_B)). This is the curve of
+    :func:`ptpnet_core.se3.interpolate_poses` (slerp is that geodesic), computed with pinocchio's
+    exp/log because the path densification evaluates it hundreds of times per trajectory."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, pin) -> None:
+        self._pin = pin
+        self._R_a = A[:3, :3]
+        self._t_a = A[:3, 3]
+        self._dt = B[:3, 3] - A[:3, 3]
+        self._w = np.array(pin.log3(A[:3, :3].T @ B[:3, :3]))
+        #: Cartesian size of the segment: translation plus 0.1 m per radian of rotation.
+        self.length_m = float(np.linalg.norm(self._dt) + 0.1 * np.linalg.norm(self._w))
+
+    def __call__(self, s: float) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self._R_a @ self._pin.exp3(s * self._w)
+        T[:3, 3] = self._t_a + s * self._dt
+        return T
+
+
+class RobotModel:
+    """The arm with the hook: pinocchio model and data, limits, home pose and IK settings.
+
+    Build it with :meth:`from_config`. ``T_flange_E`` is the hook mount (tool0 ← E).
+    """
+
+    def __init__(self, urdf_path: Path, base_frame: str, flange_frame: str,
+                 joint_names: tuple[str, ...], T_flange_E: np.ndarray,
+                 position_lower: np.ndarray | None, position_upper: np.ndarray | None,
+                 max_velocity: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray,
+                 home: np.ndarray, ik: IKSettings) -> None:
+        """See :meth:`from_config` for the meaning of each argument.
+
+        :raises ConfigError: on a URDF that fails to parse, unknown frames or joints, joint names
+            out of the model's order, or a home configuration outside the limits.
+        """
+        import pinocchio as pin
+
+        self._pin = pin
+        try:
+            self.model = pin.buildModelFromUrdf(str(urdf_path))
+        except (RuntimeError, ValueError) as exc:
+            raise ConfigError(f"cannot build a pinocchio model from {urdf_path}: {exc}") from exc
+        model = self.model
+        names = tuple(model.names[i] for i in range(1, model.njoints))
+        if tuple(joint_names) != names or model.nq != len(names) or model.nv != len(names):
+            raise ConfigError(f"robot joint_names must be the URDF's 1-DoF joints in order "
+                              f"{list(names)}, got {list(joint_names)}")
+        for frame in (base_frame, flange_frame):
+            if not model.existFrame(frame):
+                raise ConfigError(f"URDF {urdf_path} has no frame '{frame}'")
+        T_flange_E = np.array(T_flange_E, dtype=np.float64)
+        try:
+            _validate_pose(T_flange_E, "hook mount T_flange_E")
+        except GeometryError as exc:
+            raise ConfigError(str(exc)) from exc
+        self.joint_names = names
+        self.urdf_path = Path(urdf_path)
+        self.base_frame = base_frame
+        self.flange_frame = flange_frame
+        self.T_flange_E = T_flange_E
+        self._T_E_flange = np.linalg.inv(T_flange_E)
+        self.ik = ik
+
+        flange = model.frames[model.getFrameId(flange_frame)]
+        self.tool_frame_id = model.addFrame(pin.Frame(
+            TOOL_FRAME, flange.parentJoint, model.getFrameId(flange_frame),
+            flange.placement * pin.SE3(T_flange_E), pin.FrameType.OP_FRAME))
+        self.flange_frame_id = model.getFrameId(flange_frame)
+        self.data = model.createData()
+
+        lower = np.array(model.lowerPositionLimit, dtype=np.float64)
+        upper = np.array(model.upperPositionLimit, dtype=np.float64)
+        # robot.yaml may only narrow the URDF's range, never widen it.
+        if position_lower is not None:
+            lower = np.maximum(lower, position_lower)
+        if position_upper is not None:
+            upper = np.minimum(upper, position_upper)
+        self.limits = JointLimits(lower, upper, max_velocity, max_acceleration, max_jerk)
+        home = np.asarray(home, dtype=np.float64)
+        if home.shape != (len(names),) or (home < lower).any() or (home > upper).any():
+            raise ConfigError(f"robot home {home.tolist()} must lie within the joint limits "
+                              f"[{lower.tolist()}, {upper.tolist()}]")
+        home.setflags(write=False)
+        self.home = home
+
+        # base_link hangs off the model root by fixed joints, so its placement is constant.
+        q0 = np.clip(np.zeros(model.nq), lower, upper)
+        pin.framesForwardKinematics(model, self.data, q0)
+        base_id = model.getFrameId(base_frame)
+        if model.frames[base_id].parentJoint != 0:
+            carrier = model.names[model.frames[base_id].parentJoint]
+            raise ConfigError(f"robot base_frame '{base_frame}' must be fixed to the model root, "
+                              f"not carried by joint {carrier}")
+        self._T_world_base = self.data.oMf[base_id].copy()
+        self._T_base_world = self._T_world_base.inverse()
+        # A bound on the flange's distance from the first joint (triangle inequality over the
+        # chain's offsets) tells a pose that is certainly out of reach without iterating.
+        self._reach_centre = np.array(self.data.oMi[1].translation)
+        offsets = [model.jointPlacements[i].translation for i in range(2, model.njoints)]
+        offsets.append(flange.placement.translation)
+        self.reach_m = float(sum(np.linalg.norm(o) for o in offsets))
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def from_config(cls, robot_yaml: str | Path | None = None,
+                    hook: object | None = None) -> RobotModel:
+        """Build the robot of ``robot_yaml`` (default ``config_dir()/robot.yaml``) carrying
+        ``hook`` (a :class:`ptpnet_core.hook.Hook`, or a (4, 4) T_flange_E array; default the
+        hook of ``config/hook.yaml``).
+
+        robot.yaml holds ``urdf`` (``package://…``, absolute, or relative to the yaml),
+        ``base_frame``, ``flange_frame``, ``joint_names``, optional ``position_lower`` /
+        ``position_upper`` (rad, narrowing the URDF's limits; null keeps them), ``max_velocity``
+        (rad/s), ``max_acceleration`` (rad/s²), ``max_jerk`` (rad/s³), ``home`` (rad) and ``ik``
+        (:class:`IKSettings`).
+
+        :raises ConfigError: naming the file and the field that is missing or wrong.
+        """
+        path = Path(robot_yaml) if robot_yaml is not None else config_dir() / "robot.yaml"
+        try:
+            data = yaml.safe_load(path.read_text())
+        except OSError as exc:
+            raise ConfigError(f"cannot read robot file {path}: {exc}") from exc
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"robot file {path} is not valid YAML: {exc}") from exc
+        if not isinstance(data, dict):
+            raise ConfigError(f"robot file {path} must hold a mapping, got "
+                              f"{type(data).__name__}")
+        unknown = sorted(set(data) - set(_ROBOT_FIELDS))
+        if unknown:
+            raise _fail(path, f"unknown robot field(s): {', '.join(unknown)}; expected "
+                              f"{', '.join(_ROBOT_FIELDS)}")
+        required = [f for f in _ROBOT_FIELDS if f not in ("position_lower", "position_upper")]
+        missing = [f for f in required if f not in data]
+        if missing:
+            raise _fail(path, f"robot field(s) missing: {', '.join(missing)}")
+        for name in ("urdf", "base_frame", "flange_frame"):
+            if not isinstance(data[name], str) or not data[name]:
+                raise _fail(path, f"robot field '{name}' must be a non-empty string, got "
+                                  f"{data[name]!r}")
+        names = data["joint_names"]
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise _fail(path, f"robot field 'joint_names' must be a list of strings, got "
+                              f"{names!r}")
+        n = len(names)
+        bounds = {name: (None if data.get(name) is None else _number_list(data, name, n, path))
+                  for name in ("position_lower", "position_upper")}
+        ik_data = data["ik"]
+        if not isinstance(ik_data, dict) or set(ik_data) - set(_IK_FIELDS):
+            raise _fail(path, f"robot field 'ik' must be a mapping with keys among "
+                              f"{', '.join(_IK_FIELDS)}, got {ik_data!r}")
+        try:
+            ik = IKSettings(**ik_data)
+            urdf = resolve_urdf(data["urdf"], path.parent)
+            T_flange_E = cls._hook_mount(hook)
+            return cls(urdf, data["base_frame"], data["flange_frame"], tuple(names), T_flange_E,
+                       bounds["position_lower"], bounds["position_upper"],
+                       _number_list(data, "max_velocity", n, path),
+                       _number_list(data, "max_acceleration", n, path),
+                       _number_list(data, "max_jerk", n, path),
+                       _number_list(data, "home", n, path), ik)
+        except ConfigError as exc:
+            if str(exc).startswith(str(path)):
+                raise
+            raise _fail(path, str(exc)) from exc
+
+    @staticmethod
+    def _hook_mount(hook: object | None) -> np.ndarray:
+        if hook is None:
+            from ptpnet_core.hook import load_hook
+
+            hook = load_hook()
+        if isinstance(hook, np.ndarray):
+            return hook
+        mount = getattr(hook, "T_flange_E", None)
+        if mount is None:
+            raise ConfigError(f"hook must be a Hook or a (4, 4) T_flange_E array, got "
+                              f"{type(hook).__name__}")
+        return np.asarray(mount)
+
+    # -- forward kinematics -------------------------------------------------------------------
+
+    def _check_q(self, q: np.ndarray, what: str = "joint vector q") -> np.ndarray:
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (self.model.nq,):
+            raise GeometryError(f"{what} must have shape ({self.model.nq},), got {q.shape}")
+        if not np.isfinite(q).all():
+            raise GeometryError(f"{what} contains NaN or inf: {q.tolist()}")
+        return q
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """T_base_E (4, 4) of the hook tool frame at joints ``q`` (6,) radians: the flange pose
+        times the hook mount.
+
+        :raises GeometryError: on a wrong shape or non-finite joints.
+        """
+        q = self._check_q(q)
+        self._pin.framesForwardKinematics(self.model, self.data, q)
+        return (self._T_base_world * self.data.oMf[self.tool_frame_id]).homogeneous
+
+    def fk_batch(self, Q: np.ndarray) -> np.ndarray:
+        """(K, 4, 4) T_base_E for joint rows Q (K, 6).
+
+        :raises GeometryError: on a wrong shape or non-finite joints.
+        """
+        Q = np.asarray(Q, dtype=np.float64)
+        if Q.ndim != 2 or Q.shape[1] != self.model.nq:
+            raise GeometryError(f"joint rows Q must have shape (K, {self.model.nq}), got "
+                                f"{Q.shape}")
+        if not np.isfinite(Q).all():
+            raise GeometryError("joint rows Q contain NaN or inf")
+        out = np.empty((len(Q), 4, 4))
+        pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
+        for k, q in enumerate(Q):
+            pin.framesForwardKinematics(model, data, q)
+            out[k] = (self._T_base_world * data.oMf[fid]).homogeneous
+        return out
+
+    def fk_positions(self, Q: np.ndarray) -> np.ndarray:
+        """(K, 3) origins of E in base_link, metres, for joint rows Q (K, 6): the translation
+        part of :meth:`fk_batch`, at a fraction of its cost (the hot path of the trajectory
+        checks).
+
+        :raises GeometryError: on a wrong shape or non-finite joints.
+        """
+        Q = np.asarray(Q, dtype=np.float64)
+        if Q.ndim != 2 or Q.shape[1] != self.model.nq:
+            raise GeometryError(f"joint rows Q must have shape (K, {self.model.nq}), got "
+                                f"{Q.shape}")
+        if not np.isfinite(Q).all():
+            raise GeometryError("joint rows Q contain NaN or inf")
+        pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
+        out = np.empty((len(Q), 3))
+        for k, q in enumerate(Q):
+            pin.forwardKinematics(model, data, q)
+            out[k] = pin.updateFramePlacement(model, data, fid).translation
+        return out @ self._T_base_world.rotation.T + self._T_base_world.translation
+
+    def fk_flange(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tool0 (4, 4): the flange pose at joints ``q`` (6,) radians."""
+        q = self._check_q(q)
+        self._pin.framesForwardKinematics(self.model, self.data, q)
+        return (self._T_base_world * self.data.oMf[self.flange_frame_id]).homogeneous
+
+    # -- inverse kinematics -------------------------------------------------------------------
+
+    def solve_ik(self, T_base_E: np.ndarray, q_seed: np.ndarray,
+                 max_iterations: int | None = None) -> IKResult:
+        """Joints placing the hook tool frame E at ``T_base_E`` (4, 4), starting from ``q_seed``
+        (6,) radians (clipped into the limits), by Levenberg–Marquardt on the SE(3) log error
+        with pinocchio's local frame Jacobian, every iterate projected into the joint limits.
+
+        The solution is the one nearest the seed that the iteration finds; seed with the
+        previous solution to stay on one IK branch.
+
+        :param max_iterations: default ``ik.max_iterations``.
+        :raises GeometryError: on a non-finite or non-rigid pose or a bad seed.
+        """
+        T = _validate_pose(T_base_E, "target pose T_base_E")
+        q = self._check_q(q_seed, "IK seed q_seed")
+        return self._solve_ik(T, q, self.ik.max_iterations if max_iterations is None
+                              else max_iterations)
+
+    def _solve_ik(self, T: np.ndarray, q_seed: np.ndarray, iterations: int) -> IKResult:
+        """:meth:`solve_ik` on a validated rigid ``T`` and finite seed."""
+        pin = self._pin
+        q = np.clip(q_seed, self.limits.lower, self.limits.upper)
+        target = self._T_world_base * pin.SE3(T)
+        reach = self._out_of_reach(target)
+        if reach:
+            return self._result(IKStatus.OUT_OF_REACH, q, T, 0, reach)
+        tol_p = self.ik.position_tolerance_m
+        tol_r = math.radians(self.ik.rotation_tolerance_deg)
+        model, data, fid = self.model, self.data, self.tool_frame_id
+        lower, upper = self.limits.lower, self.limits.upper
+
+        def error(q_: np.ndarray):
+            pin.forwardKinematics(model, data, q_)
+            dM = pin.updateFramePlacement(model, data, fid).actInv(target)
+            return pin.log6(dM).vector, dM
+
+        e, dM = error(q)
+        cost = float(e @ e)
+        # Levenberg–Marquardt with Sugihara's damping (λ = μ‖e‖² + λ0): nearly Gauss–Newton close
+        # to the solution, gradient-like far from it, and robust at singularities.
+        mu = 1.0
+        it = 0
+        while it < iterations:
+            # Iterate well past the success tolerance: the last steps are nearly free
+            # (quadratic convergence) and leave margin for the path checks downstream.
+            if np.linalg.norm(e[:3]) <= tol_p * 0.02 and np.linalg.norm(e[3:]) <= tol_r * 0.02:
+                break
+            it += 1
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
+            J = -pin.Jlog6(dM.inverse()) @ J
+            JJt = J @ J.T
+            lam = mu * cost + 1e-8
+            while True:
+                step = -J.T @ np.linalg.solve(JJt + lam * _EYE6, e)
+                biggest = np.abs(step).max()
+                if biggest > 0.5:
+                    step *= 0.5 / biggest
+                q_new = np.clip(q + step, lower, upper)
+                e_new, dM_new = error(q_new)
+                cost_new = float(e_new @ e_new)
+                if cost_new < cost or lam > 1e6:
+                    break
+                lam *= 10.0
+            if cost_new >= cost:
+                break
+            q, e, dM, cost = q_new, e_new, dM_new, cost_new
+            mu = max(mu * 0.5, 1e-3)
+        result = self._result(IKStatus.SUCCESS, q, T, it, "")
+        if result.position_error_m <= tol_p and result.rotation_error_rad <= tol_r:
+            return result
+        at_limit = [self.joint_names[j] for j in range(len(q))
+                    if q[j] <= lower[j] + 1e-9 or q[j] >= upper[j] - 1e-9]
+        residual = (f"residual {result.position_error_m * 1000:.2f} mm and "
+                    f"{math.degrees(result.rotation_error_rad):.2f} deg after {it} iterations")
+        if at_limit:
+            return self._result(IKStatus.JOINT_LIMIT, q, T, it,
+                                f"joint(s) {', '.join(at_limit)} at their limit, {residual}")
+        return self._result(IKStatus.NO_CONVERGENCE, q, T, it, f"no convergence, {residual}")
+
+    def _out_of_reach(self, target_world) -> str:
+        """Why the pose ``target_world`` of E (pinocchio SE3 in the model's root frame) is
+        certainly out of reach, or "" when it may be reachable."""
+        flange = (target_world * self._pin.SE3(self._T_E_flange)).translation
+        distance = float(np.linalg.norm(flange - self._reach_centre))
+        if distance <= self.reach_m:
+            return ""
+        return (f"out of reach: the flange would be {distance:.3f} m from the first joint, "
+                f"beyond the arm's reach of {self.reach_m:.3f} m")
+
+    def _result(self, status: IKStatus, q: np.ndarray, T: np.ndarray, iterations: int,
+                reason: str) -> IKResult:
+        """Result with errors measured directly on the pose reached at ``q``."""
+        self._pin.framesForwardKinematics(self.model, self.data, q)
+        T_reached = (self._T_base_world * self.data.oMf[self.tool_frame_id]).homogeneous
+        R_rel = T_reached[:3, :3].T @ T[:3, :3]
+        angle = math.acos(max(-1.0, min(1.0, (np.trace(R_rel) - 1.0) / 2.0)))
+        q = q.copy()
+        q.setflags(write=False)
+        return IKResult(status, q, float(np.linalg.norm(T_reached[:3, 3] - T[:3, 3])), angle,
+                        iterations, reason)
+
+    def solve_trajectory_ik(self, waypoints_base: np.ndarray, q_start: np.ndarray,
+                            max_dev_m: float = 0.005) -> JointPath:
+        """Joint path through the hook waypoints ``waypoints_base`` (N, 4, 4) T_base_E, the first
+        seeded by ``q_start`` (6,) radians (the current joint state), each next one by the
+        previous solution.
+
+        Between waypoints the planned path (translation linear, rotation slerp, as
+        :func:`ptpnet_core.se3.interpolate_poses`) is densified adaptively: a step is accepted
+        when its IK succeeds, no joint moves more than ``ik.max_joint_step_rad`` and E's origin
+        on the joint-space line between the two points (checked at 1/4, 1/2, 3/4) stays within
+        ``ik.densify_share · max_dev_m`` of the planned segment (so within ``max_dev_m``, with
+        the rest left for the timing); otherwise the step is halved, and grows again after a
+        success.
+
+        :raises GeometryError: naming the waypoint that is non-finite or not rigid.
+        :raises UnreachableError: naming the waypoint, its position in base_link and why (out
+            of reach, joint limit, no convergence with the residual, or a joint jump).
+        """
+        W = np.asarray(waypoints_base, dtype=np.float64)
+        if W.ndim != 3 or W.shape[1:] != (4, 4) or len(W) < 1:
+            raise GeometryError(f"waypoints_base must have shape (N, 4, 4) with N >= 1, got "
+                                f"{W.shape}")
+        for i, T in enumerate(W):
+            _validate_pose(T, f"waypoint {i} of {len(W)}")
+        if not (math.isfinite(max_dev_m) and max_dev_m > 0):
+            raise GeometryError(f"max_dev_m must be a positive number of metres, got "
+                                f"{max_dev_m!r}")
+        q_start = self._check_q(q_start, "q_start")
+        for i, T in enumerate(W):
+            reach = self._out_of_reach(self._T_world_base * self._pin.SE3(T))
+            if reach:
+                raise self._unreachable(W, i, reach)
+
+        first = self._solve_first(W[0], q_start)
+        if not first.success:
+            raise self._unreachable(W, 0, first.reason)
+        rows, poses, segment, waypoint_rows = [first.q], [W[0]], [0], [0]
+        fractions = np.array([0.25, 0.5, 0.75])
+        line_bound = self.ik.densify_share * max_dev_m
+        for i in range(len(W) - 1):
+            A, B = W[i], W[i + 1]
+            segment_pose = _SegmentInterpolator(A, B, self._pin)
+            length = segment_pose.length_m
+            s, step = 0.0, 1.0
+            while s < 1.0:
+                s_new = 1.0 if s + step >= 1.0 - 1e-9 else s + step
+                T_new = segment_pose(s_new) if s_new < 1.0 else B
+                q_prev, T_prev = rows[-1], poses[-1]
+                result = self._solve_ik(T_new, q_prev, self.ik.max_iterations)
+                why = ""
+                if not result.success:
+                    why = result.reason
+                else:
+                    jump = np.abs(result.q - q_prev)
+                    if jump.max() > self.ik.max_joint_step_rad:
+                        j = int(jump.argmax())
+                        why = (f"joint {self.joint_names[j]} jumps {jump[j]:.2f} rad between "
+                               f"consecutive path points (an IK branch flip or a singularity)")
+                    else:
+                        Q = q_prev + fractions[:, None] * (result.q - q_prev)
+                        p = self.fk_positions(Q)
+                        dev = _distance_to_segment(p, T_prev[:3, 3], T_new[:3, 3]).max()
+                        if dev > line_bound:
+                            why = (f"the joint motion leaves the planned path by "
+                                   f"{dev * 1000:.1f} mm (limit {line_bound * 1000:.1f} mm)")
+                if why:
+                    if (s_new - s) * length <= self.ik.min_segment_m:
+                        raise self._unreachable(
+                            W, i + 1, f"on the way from waypoint {i} (at {s_new:.3f} of the "
+                                      f"segment): {why}")
+                    step = (s_new - s) / 2.0
+                    continue
+                rows.append(result.q)
+                poses.append(T_new)
+                segment.append(i)
+                s, step = s_new, min(2.0 * (s_new - s), 1.0)
+            waypoint_rows.append(len(rows) - 1)
+        positions = np.array(rows)
+        return JointPath(positions=positions, poses_base=np.array(poses),
+                         segment=np.array(segment, dtype=np.int64),
+                         waypoint_rows=np.array(waypoint_rows, dtype=np.int64),
+                         waypoints_base=W.copy(), q_start=q_start.copy(),
+                         max_dev_m=float(max_dev_m), robot=self)
+
+    def _solve_first(self, T: np.ndarray, q_start: np.ndarray) -> IKResult:
+        """IK of the first waypoint from the start state, then, if that fails short of being out
+        of reach, from perturbed start states; the successful solution nearest the start."""
+        result = self._solve_ik(T, q_start, self.ik.first_waypoint_iterations)
+        if result.success or result.status is IKStatus.OUT_OF_REACH:
+            return result
+        # A fixed generator: the same request always gives the same solution.
+        rng = np.random.default_rng(0)
+        best = None
+        for _ in range(self.ik.first_waypoint_restarts):
+            seed = q_start + rng.normal(0.0, 0.8, len(q_start))
+            candidate = self._solve_ik(T, seed, self.ik.first_waypoint_iterations)
+            if candidate.success and (best is None or np.abs(candidate.q - q_start).max()
+                                      < np.abs(best.q - q_start).max()):
+                best = candidate
+        return result if best is None else best
+
+    def _unreachable(self, W: np.ndarray, index: int, why: str) -> UnreachableError:
+        x, y, z = W[index, :3, 3]
+        return UnreachableError(f"waypoint {index} of {len(W)} at ({x:.3f}, {y:.3f}, {z:.3f}) m "
+                                f"in {self.base_frame} is unreachable: {why}")
+
+
+# -- camera calibration ------------------------------------------------------------------------
+
+def _calibration_matrix(value: object, path: Path) -> np.ndarray:
+    if not isinstance(value, dict):
+        raise _fail(path, f"'T_base_camera' must be a mapping with 'translation' and "
+                          f"'rotation_xyzw', or 'matrix', got {value!r}")
+    if "matrix" in value:
+        if set(value) != {"matrix"}:
+            raise _fail(path, "'T_base_camera' holds either 'matrix' or 'translation' + "
+                              f"'rotation_xyzw', not both; got keys {sorted(value)}")
+        M = value["matrix"]
+        try:
+            T = np.array(M, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise _fail(path, f"'T_base_camera.matrix' must be 4 rows of 4 numbers, got "
+                              f"{M!r}") from exc
+        if T.shape != (4, 4):
+            raise _fail(path, f"'T_base_camera.matrix' must be 4x4, got shape {T.shape}")
+        return T
+    if set(value) != {"translation", "rotation_xyzw"}:
+        raise _fail(path, f"'T_base_camera' needs exactly 'translation' and 'rotation_xyzw' "
+                          f"(or 'matrix'), got keys {sorted(value)}")
+    t = _number_list(value, "translation", 3, path, "'T_base_camera' field")
+    q = _number_list(value, "rotation_xyzw", 4, path, "'T_base_camera' field")
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > 1e-3:
+        raise _fail(path, f"'T_base_camera.rotation_xyzw' must be a unit quaternion, got "
+                          f"{q.tolist()} with norm {norm:.6f}")
+    return make_transform(quaternion_to_matrix(np.array([q[3], q[0], q[1], q[2]])), t)
+
+
+def load_calibration(path: str | Path | None = None) -> np.ndarray:
+    """T_base_camera (4, 4): base_link ← camera_color_optical_frame, from ``path`` (default
+    ``config_dir()/calibration.yaml``), given as ``translation`` [x, y, z] metres plus
+    ``rotation_xyzw`` (ROS order), or as a 4×4 ``matrix``.
+
+    :raises ConfigError: if the file is missing or unreadable, or the transform is malformed,
+        non-finite or not rigid (the message names the field).
+    """
+    path = Path(path) if path is not None else config_dir() / "calibration.yaml"
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read calibration file {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"calibration file {path} is not valid YAML: {exc}") from exc
+    if not isinstance(data, dict) or "T_base_camera" not in data:
+        raise _fail(path, "calibration must be a mapping with a 'T_base_camera' entry")
+    unknown = sorted(set(data) - {"T_base_camera", "parent_frame", "child_frame"})
+    if unknown:
+        raise _fail(path, f"unknown calibration field(s): {', '.join(unknown)}")
+    for key, expected in (("parent_frame", "base_link"),
+                          ("child_frame", "camera_color_optical_frame")):
+        if key in data and data[key] != expected:
+            raise _fail(path, f"calibration '{key}' must be '{expected}', got {data[key]!r}")
+    T = _calibration_matrix(data["T_base_camera"], path)
+    if not np.isfinite(T).all():
+        raise _fail(path, f"'T_base_camera' contains NaN or inf: {T.tolist()}")
+    if not is_rotation(T[:3, :3], 1e-6) or not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
+        raise _fail(path, f"'T_base_camera' must be rigid (orthonormal rotation with det +1 and "
+                          f"last row [0 0 0 1]), got {T.tolist()}")
+    return T

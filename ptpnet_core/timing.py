@@ -1,0 +1,415 @@
+"""Time a joint path with ruckig (free edition) under velocity, acceleration and jerk limits and
+sample it at the control rate: the setpoints the trajectory streamer sends.
+
+Ruckig's free edition plans one state-to-state motion; intermediate waypoints are Ruckig Pro.
+So the path is a chain of segments, one per pair of consecutive dense joint points, each from
+(position, pass-through velocity, zero acceleration) to the next. Pass-through velocities follow
+the path's tangent, at most the velocity limit, and fade to zero at sharp corners, at the start
+and at the end. After timing, the sampled setpoints are checked against the limits and their
+FK hook path against the planned Cartesian path; where a segment drifts more than the bound,
+the pass-through velocities at its ends are halved and it is retimed, down to rest-to-rest
+phase-synchronised segments, which move on straight joint-space lines (those the IK densified
+for the bound).
+
+Units: radians, rad/s, rad/s², rad/s³, seconds; positions (K, 6) in the robot's joint order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ptpnet_core.errors import PtpnetError
+from ptpnet_core.kinematics import JointLimits, JointPath
+
+#: Pass-through speed falls linearly from full at a straight path to zero at this angle between
+#: the joint-space directions (normalised by the velocity limits) before and after a point.
+CORNER_ANGLE_DEG = 60.0
+#: Share of the acceleration and jerk limits the pass-through speed plan may use (the rest is
+#: margin for the tangent not being exactly the segment direction).
+SPEED_PLAN_FRACTION = 0.8
+#: Travel a joint may make against its segment's direction when its pass-through velocity
+#: points the other way (it then stops and turns within the segment), radians.
+OVERSHOOT_RAD = 0.002
+#: Halvings of a pass-through velocity next to a straying segment before it is set to zero.
+MAX_HALVINGS = 3
+#: Rounds of slowing down and retiming straying segments.
+MAX_REPAIR_ROUNDS = 12
+#: Relative slack on the limit checks (ruckig meets limits to rounding).
+LIMIT_TOLERANCE = 1e-6
+
+
+class TimingError(PtpnetError):
+    """A joint path cannot be timed: bad limits or rate, a ruckig failure, or setpoints that
+    leave the limits or the planned Cartesian path."""
+
+
+@dataclass(frozen=True, eq=False)
+class TimedTrajectory:
+    """Setpoints of a timed joint path at the control rate.
+
+    :param times: (K,) seconds from the start, ``k / control_rate_hz``, strictly increasing;
+        the last sample is at or just after ``duration_s`` (the end state, at rest).
+    :param positions: (K, 6) joint positions, radians.
+    :param velocities: (K, 6) rad/s.
+    :param accelerations: (K, 6) rad/s².
+    :param duration_s: length of the motion, seconds.
+    :param control_rate_hz: sample rate of ``times``.
+    :param path_start_s: when the planned hook path starts (after the transfer move from the
+        current joint state to the first waypoint; 0 without one).
+    :param max_deviation_m: largest distance of E's origin (FK of the setpoints from
+        ``path_start_s`` on) from the planned piecewise-linear hook path, metres.
+    :param repair_rounds: rounds of slowing down pass-through points next to segments that
+        strayed from the planned path (0 when the first timing kept within the bound).
+    :param joint_names: the joints of the columns.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    duration_s: float
+    control_rate_hz: float
+    path_start_s: float
+    max_deviation_m: float
+    repair_rounds: int
+    joint_names: tuple[str, ...]
+    _starts: np.ndarray = field(repr=False)
+    _segments: tuple = field(repr=False)
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact (positions, velocities, accelerations), each (6,), at ``t`` seconds from the
+        start; before 0 the start state and after ``duration_s`` the end state (at rest).
+
+        :raises TimingError: if ``t`` is not finite.
+        """
+        if not math.isfinite(t):
+            raise TimingError(f"sample time must be finite, got {t!r}")
+        return _evaluate(self._starts, self._segments, t)
+
+
+def _evaluate(starts: np.ndarray, segments: tuple, t: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k = int(np.searchsorted(starts, t, side="right")) - 1
+    k = min(max(k, 0), len(segments) - 1)
+    trajectory = segments[k]
+    local = min(max(t - starts[k], 0.0), trajectory.duration)
+    p, v, a = trajectory.at_time(local)
+    return np.array(p), np.array(v), np.array(a)
+
+
+def _speed_change_distance(v0: float, v1: float, accel: float, jerk: float) -> float:
+    """Shortest distance over which a jerk-limited motion changes speed from ``v0`` to ``v1``
+    (both >= 0) starting and ending at zero acceleration: the symmetric profile covers the
+    mean speed times its duration (trapezoidal acceleration, or triangular below a²/j)."""
+    dv = abs(v1 - v0)
+    duration = dv / accel + accel / jerk if dv >= accel * accel / jerk else 2.0 * math.sqrt(
+        dv / jerk)
+    return 0.5 * (v0 + v1) * duration
+
+
+def _reachable_speed(v0: float, cap: float, length: float, accel: float, jerk: float) -> float:
+    """Largest speed <= ``cap`` reachable from ``v0`` within ``length`` (bisection)."""
+    if cap <= v0 or _speed_change_distance(v0, cap, accel, jerk) <= length:
+        return cap
+    low, high = v0, cap
+    for _ in range(30):
+        mid = 0.5 * (low + high)
+        if _speed_change_distance(v0, mid, accel, jerk) <= length:
+            low = mid
+        else:
+            high = mid
+    return low
+
+
+def pass_through_velocities(points: np.ndarray, limits: JointLimits,
+                            corner_angle_deg: float = CORNER_ANGLE_DEG,
+                            limit_fraction: float = SPEED_PLAN_FRACTION) -> np.ndarray:
+    """(M, 6) velocities at the joint points (M, 6), rad/s: zero at both ends; inside, along
+    the central-difference tangent at a path speed that (1) keeps every joint within its
+    velocity limit, (2) falls to zero at sharp corners (factor 1 on a straight path, 0 at
+    ``corner_angle_deg`` between the joint-space directions divided by the velocity limits),
+    and (3) can be reached from, and braked to, the neighbouring points' speeds over the
+    segment between them under ``limit_fraction`` of the acceleration and jerk limits
+    (a forward and a backward pass, jerk-limited with zero acceleration at every point, as
+    the segments are timed)."""
+    M = len(points)
+    V = np.zeros_like(points)
+    if M < 3:
+        return V
+    vmax, amax, jmax = limits.velocity, limits.acceleration, limits.jerk
+    D = np.diff(points, axis=0)
+    length = np.linalg.norm(D, axis=1)
+    moving = length > 0
+    unit = np.zeros_like(D)
+    unit[moving] = D[moving] / length[moving, None]
+    # Path-speed limits on each straight segment, set by the joint that binds first.
+    with np.errstate(divide="ignore"):
+        seg_accel = limit_fraction / np.abs(unit / amax).max(axis=1)
+        seg_jerk = limit_fraction / np.abs(unit / jmax).max(axis=1)
+    tangent = np.zeros_like(points)
+    cap = np.zeros(M)
+    cos_max = math.cos(math.radians(corner_angle_deg))
+    Dn = D / vmax
+    norm_n = np.linalg.norm(Dn, axis=1)
+    for i in range(1, M - 1):
+        if not (moving[i - 1] and moving[i]):
+            continue
+        cos = float(Dn[i - 1] @ Dn[i]) / (norm_n[i - 1] * norm_n[i])
+        corner = min(max((cos - cos_max) / (1.0 - cos_max), 0.0), 1.0)
+        chord = points[i + 1] - points[i - 1]
+        chord_norm = float(np.linalg.norm(chord))
+        if corner == 0.0 or chord_norm == 0.0:
+            continue
+        tangent[i] = chord / chord_norm
+        cap[i] = corner / float(np.abs(tangent[i] / vmax).max())
+    speed = cap.copy()
+    for i in range(M - 1):
+        if moving[i]:
+            speed[i + 1] = _reachable_speed(speed[i], speed[i + 1], length[i], seg_accel[i],
+                                            seg_jerk[i])
+    for i in range(M - 2, -1, -1):
+        if moving[i]:
+            speed[i] = _reachable_speed(speed[i + 1], speed[i], length[i], seg_accel[i],
+                                        seg_jerk[i])
+    V[1:-1] = speed[1:-1, None] * tangent[1:-1]
+    # The path-speed plan treats each segment as straight along its own direction, while the
+    # velocities follow the tangents at the points; make every joint's own speed change fit in
+    # its own travel too, or ruckig detours (overshoots and comes back) to meet it.
+    fraction_accel, fraction_jerk = limit_fraction * amax, limit_fraction * jmax
+    for _ in range(4):
+        changed = False
+        for k in range(M - 1):
+            scale = _feasible_scale(V[k], V[k + 1], D[k], fraction_accel, fraction_jerk)
+            if scale < 1.0:
+                V[k] *= scale
+                V[k + 1] *= scale
+                changed = True
+        if not changed:
+            break
+    return V
+
+
+def _change_distances(v0: np.ndarray, v1: np.ndarray, accel: np.ndarray, jerk: np.ndarray
+                      ) -> np.ndarray:
+    """Per joint: :func:`_speed_change_distance` for speeds (n,) >= 0, vectorised."""
+    dv = np.abs(v1 - v0)
+    duration = np.where(dv >= accel * accel / jerk, dv / accel + accel / jerk,
+                        2.0 * np.sqrt(dv / jerk))
+    return 0.5 * (v0 + v1) * duration
+
+
+def _feasible_scale(v0: np.ndarray, v1: np.ndarray, d: np.ndarray, accel: np.ndarray,
+                    jerk: np.ndarray) -> float:
+    """Largest s in [0, 1] such that with boundary velocities s·v0, s·v1 every joint can make
+    its speed change within its travel ``d`` without reversing, and a joint whose boundary
+    velocity points against its travel stops within ``OVERSHOOT_RAD``."""
+    along0, along1 = v0 * d >= 0, v1 * d >= 0
+    a0 = np.where(along0, np.abs(v0), 0.0)
+    a1 = np.where(along1, np.abs(v1), 0.0)
+    b0 = np.where(along0, 0.0, np.abs(v0))
+    b1 = np.where(along1, 0.0, np.abs(v1))
+    travel = np.abs(d) + 1e-12
+    zero = np.zeros_like(v0)
+
+    def feasible(s: float) -> bool:
+        return bool((_change_distances(s * a0, s * a1, accel, jerk) <= travel).all()
+                    and (_change_distances(s * b0, zero, accel, jerk) <= OVERSHOOT_RAD).all()
+                    and (_change_distances(s * b1, zero, accel, jerk) <= OVERSHOOT_RAD).all())
+
+    if feasible(1.0):
+        return 1.0
+    low, high = 0.0, 1.0
+    for _ in range(20):
+        mid = 0.5 * (low + high)
+        if feasible(mid):
+            low = mid
+        else:
+            high = mid
+    return low
+
+
+class _SegmentPlanner:
+    """Plans one ruckig state-to-state segment at a time, reusing one ruckig instance."""
+
+    def __init__(self, limits: JointLimits) -> None:
+        import ruckig
+
+        self._ruckig = ruckig
+        dof = limits.dof
+        self._dof = dof
+        self._otg = ruckig.Ruckig(dof)
+        inp = ruckig.InputParameter(dof)
+        inp.max_velocity = limits.velocity.tolist()
+        inp.max_acceleration = limits.acceleration.tolist()
+        inp.max_jerk = limits.jerk.tolist()
+        # Phase synchronisation keeps a rest-to-rest segment on the straight joint-space line
+        # (all joints' profiles are scaled copies); ruckig falls back to time synchronisation
+        # where the boundary velocities do not allow it.
+        inp.synchronization = ruckig.Synchronization.Phase
+        inp.current_acceleration = [0.0] * dof
+        inp.target_acceleration = [0.0] * dof
+        self._inp = inp
+
+    def __call__(self, p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray):
+        inp = self._inp
+        inp.current_position = p0.tolist()
+        inp.current_velocity = v0.tolist()
+        inp.target_position = p1.tolist()
+        inp.target_velocity = v1.tolist()
+        trajectory = self._ruckig.Trajectory(self._dof)
+        result = self._otg.calculate(inp, trajectory)
+        if result not in (self._ruckig.Result.Working, self._ruckig.Result.Finished):
+            raise TimingError(f"ruckig failed on the segment from {p0.round(4).tolist()} to "
+                              f"{p1.round(4).tolist()} rad: {result}")
+        return trajectory
+
+
+def _sample(segments: list, rate_hz: float):
+    durations = np.array([s.duration for s in segments])
+    starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+    total = float(durations.sum())
+    count = math.floor(total * rate_hz + 1e-9) + 1
+    if (count - 1) / rate_hz < total - 1e-12:
+        count += 1
+    times = np.arange(count) / rate_hz
+    seg_of = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(segments) - 1)
+    local = np.minimum(times - starts[seg_of], durations[seg_of])
+    states = [segments[s].at_time(t) for s, t in zip(seg_of.tolist(), local.tolist(),
+                                                     strict=True)]
+    P, V, A = (np.array(column) for column in zip(*states, strict=True))
+    return times, P, V, A, starts, total, seg_of
+
+
+def _path_deviation(joint_path: JointPath, positions: np.ndarray, path_segment: np.ndarray
+                    ) -> np.ndarray:
+    """(K,) distance of E's origin at joint rows (K, 6) from the planned hook path near the
+    planned segment each row is timed on (that segment and its two neighbours, so a corner
+    rounded across a waypoint counts against the segment it cuts into, while a far-off part of
+    the path that happens to pass close does not)."""
+    W = joint_path.waypoints_base[:, :3, 3]
+    p = joint_path.robot.fk_positions(positions)
+    if len(W) == 1:
+        return np.linalg.norm(p - W[0], axis=1)
+    a, b = W[:-1], W[1:]
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    s = np.einsum("kij,ij->ki", p[:, None, :] - a[None], d) / np.where(dd > 0, dd, 1.0)
+    s = np.clip(np.where(dd > 0, s, 0.0), 0.0, 1.0)
+    dist = np.linalg.norm(p[:, None, :] - (a[None] + s[..., None] * d[None]), axis=2)
+    near = np.abs(np.arange(len(a))[None, :] - path_segment[:, None]) <= 1
+    return np.where(near, dist, np.inf).min(axis=1)
+
+
+def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz: float = 125.0,
+                    *, from_q_start: bool = True) -> TimedTrajectory:
+    """Time ``joint_path`` under ``limits`` with chained ruckig segments and sample it every
+    1 / ``control_rate_hz`` seconds.
+
+    :param from_q_start: begin with a rest-to-rest joint move from ``joint_path.q_start`` (the
+        state the path was solved from) to the path's first point, when they differ; the hook
+        path itself always starts and ends at rest.
+    :returns: the setpoints, with ``max_deviation_m`` (FK of the path's setpoints against the
+        planned Cartesian path) within ``joint_path.max_dev_m``.
+    :raises TimingError: on a bad rate or limits of the wrong size, a ruckig failure, setpoints
+        outside the limits, or a deviation above the bound even rest-to-rest (the message gives
+        the figure).
+    """
+    if (isinstance(control_rate_hz, bool) or not isinstance(control_rate_hz, (int, float))
+            or not math.isfinite(control_rate_hz) or not 1.0 <= control_rate_hz <= 10000.0):
+        raise TimingError(f"control_rate_hz must be a number in [1, 10000] Hz, got "
+                          f"{control_rate_hz!r}")
+    rate = float(control_rate_hz)
+    path = np.asarray(joint_path.positions, dtype=np.float64)
+    if path.ndim != 2 or path.shape[1] != limits.dof or len(path) < 1:
+        raise TimingError(f"joint path positions must be (M, {limits.dof}) with M >= 1, got "
+                          f"{path.shape}")
+    slack = 1e-9 + LIMIT_TOLERANCE * (limits.upper - limits.lower)
+    if (path < limits.lower - slack).any() or (path > limits.upper + slack).any():
+        raise TimingError("joint path leaves the position limits "
+                          f"[{limits.lower.tolist()}, {limits.upper.tolist()}]")
+    # Drop repeated points: they carry no motion and make tangents undefined.
+    keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-12])
+    points, path_segment = path[keep], np.asarray(joint_path.segment)[keep]
+    if len(points) == 1:
+        points = np.vstack([points, points])
+        path_segment = np.concatenate([path_segment, path_segment])
+    q_start = np.asarray(joint_path.q_start, dtype=np.float64)
+    transfer = from_q_start and np.abs(points[0] - q_start).max() > 1e-9
+    tangent = pass_through_velocities(points, limits)
+
+    all_points = np.vstack([q_start, points]) if transfer else points
+    V = np.vstack([np.zeros_like(q_start), tangent]) if transfer else tangent
+    first = 1 if transfer else 0
+    # Planned segment of each timed segment: that of its end point (its start point is on the
+    # same planned segment, or is the waypoint where it begins).
+    timed_on = np.concatenate([[0] * first, path_segment[1:]])
+    plan = _SegmentPlanner(limits)
+    segments = [plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
+                for k in range(len(all_points) - 1)]
+    halvings = np.zeros(len(all_points), dtype=np.int64)
+
+    def worst_of(P: np.ndarray, seg_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sample deviations on the path and the worst of each timed segment (inf where a
+        sample leaves the position limits); samples of the transfer move do not count."""
+        on_path = seg_of >= first
+        deviation = _path_deviation(joint_path, P[on_path], timed_on[seg_of[on_path]])
+        outside = ((P[on_path] < limits.lower - slack) | (P[on_path] > limits.upper + slack)
+                   ).any(axis=1)
+        worst = np.zeros(len(segments))
+        np.maximum.at(worst, seg_of[on_path], np.where(outside, np.inf, deviation))
+        return deviation, worst
+
+    times, P, Vs, As, starts, total, seg_of = _sample(segments, rate)
+    deviation, worst = worst_of(P, seg_of)
+    for repair in range(MAX_REPAIR_ROUNDS + 1):
+        bad = np.flatnonzero(worst > joint_path.max_dev_m)
+        if not len(bad):
+            if repair:
+                # The repairs were judged on each segment's own samples; judge the setpoints.
+                times, P, Vs, As, starts, total, seg_of = _sample(segments, rate)
+                deviation, worst = worst_of(P, seg_of)
+                bad = np.flatnonzero(worst > joint_path.max_dev_m)
+            if not len(bad):
+                _check_limits(Vs, As, limits)
+                for array in (times, P, Vs, As):
+                    array.setflags(write=False)
+                return TimedTrajectory(times, P, Vs, As, total, rate,
+                                       float(starts[1]) if transfer else 0.0,
+                                       float(deviation.max()), repair,
+                                       tuple(joint_path.joint_names), starts, tuple(segments))
+        # Slow down the pass-through points at both ends of every segment that strays: halve
+        # their velocities a few times, then stop there. A rest-to-rest segment runs on the
+        # straight joint-space line, which the IK kept within the bound.
+        touched = set()
+        for k in bad.tolist():
+            for i in (k, k + 1):
+                if V[i].any():
+                    halvings[i] += 1
+                    V[i] = 0.0 if halvings[i] > MAX_HALVINGS else 0.5 * V[i]
+                    touched.add(i)
+        if not touched:
+            break
+        for k in sorted({k for i in touched for k in (i - 1, i) if 0 <= k < len(segments)}):
+            segments[k] = plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
+            if k >= first:
+                local = np.append(np.arange(0.0, segments[k].duration, 1.0 / rate),
+                                  segments[k].duration)
+                P_k = np.array([segments[k].at_time(t)[0] for t in local.tolist()])
+                worst[k] = worst_of(P_k, np.full(len(local), k))[1][k]
+    raise TimingError(f"the timed hook path leaves the planned Cartesian path by "
+                      f"{float(worst.max()) * 1000:.2f} mm (bound "
+                      f"{joint_path.max_dev_m * 1000:.2f} mm) on segment(s) "
+                      f"{bad.tolist()} even at rest there; densify the joint path")
+
+
+def _check_limits(V: np.ndarray, A: np.ndarray, limits: JointLimits) -> None:
+    for name, values, bound in (("velocity", V, limits.velocity),
+                                ("acceleration", A, limits.acceleration)):
+        excess = np.abs(values) - bound * (1 + LIMIT_TOLERANCE) - 1e-9
+        if (excess > 0).any():
+            k, j = np.unravel_index(int(excess.argmax()), excess.shape)
+            raise TimingError(f"timed {name} of joint {j} at sample {k} is "
+                              f"{values[k, j]:.4f}, beyond its limit {bound[j]:.4f}")

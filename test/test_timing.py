@@ -1,0 +1,217 @@
+"""Ruckig timing of joint paths: limits, rest at both ends, the control-rate grid, the hook path
+against the planned Cartesian path, pass-through velocities and the failure messages."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ptpnet_core.benchmarks.motion import pick_waypoints
+from ptpnet_core.kinematics import RobotModel
+from ptpnet_core.se3 import make_transform, rot_z
+from ptpnet_core.timing import (
+    TimingError,
+    _feasible_scale,
+    _SegmentPlanner,
+    pass_through_velocities,
+    time_joint_path,
+)
+
+RATE = 125.0
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel.from_config()
+
+
+@pytest.fixture(scope="module")
+def path(robot):
+    return robot.solve_trajectory_ik(pick_waypoints(), robot.home)
+
+
+@pytest.fixture(scope="module")
+def timed(robot, path):
+    return time_joint_path(path, robot.limits, RATE)
+
+
+def _reference_deviation(robot, path, positions) -> float:
+    """Slow reference: largest distance of E's origin (full FK) from the planned polyline,
+    nearest segment over the whole path."""
+    W = path.waypoints_base[:, :3, 3]
+    worst = 0.0
+    for T in robot.fk_batch(positions):
+        p = T[:3, 3]
+        best = math.inf
+        for a, b in itertools.pairwise(W):
+            d = b - a
+            s = 0.0 if d @ d == 0 else min(max((p - a) @ d / (d @ d), 0.0), 1.0)
+            best = min(best, float(np.linalg.norm(p - (a + s * d))))
+        worst = max(worst, best)
+    return worst
+
+
+def _check_trajectory(robot, path, timed) -> None:
+    limits = robot.limits
+    dt = 1.0 / timed.control_rate_hz
+    # The control-rate grid: from 0, strictly increasing by exactly 1/rate, to the end.
+    assert timed.times[0] == 0.0
+    np.testing.assert_allclose(np.diff(timed.times), dt, rtol=0, atol=1e-12)
+    assert timed.times[-1] >= timed.duration_s > timed.times[-1] - dt - 1e-12
+    # Within the limits (jerk from finite differences of the sampled acceleration).
+    assert (np.abs(timed.velocities) <= limits.velocity * (1 + 1e-6) + 1e-9).all()
+    assert (np.abs(timed.accelerations) <= limits.acceleration * (1 + 1e-6) + 1e-9).all()
+    assert (np.abs(np.diff(timed.accelerations, axis=0)) / dt <= limits.jerk * 1.001).all()
+    assert (timed.positions >= limits.lower - 1e-9).all()
+    assert (timed.positions <= limits.upper + 1e-9).all()
+    # Starts at the start state and ends at the path's end, both at rest.
+    np.testing.assert_allclose(timed.positions[0], path.q_start, atol=1e-9)
+    np.testing.assert_allclose(timed.positions[-1], path.positions[-1], atol=1e-9)
+    for state in (timed.velocities, timed.accelerations):
+        np.testing.assert_allclose(state[[0, -1]], 0.0, atol=1e-9)
+    # The hook stays near the planned Cartesian path from the path's start on.
+    on_path = timed.times >= timed.path_start_s
+    reference = _reference_deviation(robot, path, timed.positions[on_path])
+    assert reference <= timed.max_deviation_m + 1e-12
+    assert timed.max_deviation_m <= path.max_dev_m
+
+
+def test_nine_waypoint_pick_times_within_limits_and_the_path_bound(robot, path, timed):
+    _check_trajectory(robot, path, timed)
+    assert timed.max_deviation_m <= 0.005
+    assert timed.joint_names == robot.joint_names
+    assert timed.positions.shape == timed.velocities.shape == (len(timed.times), 6)
+    assert 0.0 < timed.path_start_s < timed.duration_s
+
+
+def test_the_hook_passes_through_every_waypoint(robot, path, timed):
+    # The exact trajectory, finely sampled, meets each waypoint's position.
+    t = np.arange(timed.path_start_s, timed.duration_s, 1e-3)
+    positions = np.array([timed.sample(float(x))[0] for x in t])
+    hook = robot.fk_positions(positions)
+    for W in path.waypoints_base:
+        assert np.linalg.norm(hook - W[:3, 3], axis=1).min() < 0.001
+
+
+def test_sample_matches_the_setpoints_and_holds_the_ends(timed):
+    for k in range(0, len(timed.times), 7):
+        q, v, a = timed.sample(float(timed.times[k]))
+        np.testing.assert_allclose(q, timed.positions[k], atol=1e-12)
+        np.testing.assert_allclose(v, timed.velocities[k], atol=1e-12)
+        np.testing.assert_allclose(a, timed.accelerations[k], atol=1e-12)
+    q_before, v_before, _ = timed.sample(-1.0)
+    np.testing.assert_allclose(q_before, timed.positions[0])
+    q_after, v_after, a_after = timed.sample(timed.duration_s + 5.0)
+    np.testing.assert_allclose(q_after, timed.positions[-1], atol=1e-12)
+    np.testing.assert_allclose(np.concatenate([v_before, v_after, a_after]), 0.0, atol=1e-12)
+    with pytest.raises(TimingError, match="sample time must be finite"):
+        timed.sample(float("nan"))
+
+
+def test_pass_through_points_keep_moving(robot, path, timed):
+    # Chained segments pass through the dense points without stopping at each: faster than
+    # timing every segment rest-to-rest.
+    plan = _SegmentPlanner(robot.limits)
+    rest = np.zeros(6)
+    points = np.vstack([path.q_start, path.positions])
+    rest_to_rest = sum(plan(points[k], rest, points[k + 1], rest).duration
+                       for k in range(len(points) - 1))
+    assert timed.duration_s < 0.9 * rest_to_rest
+    V = pass_through_velocities(path.positions, robot.limits)
+    assert sum(1 for v in V[1:-1] if np.abs(v).max() > 0) > (len(V) - 2) // 2
+
+
+def test_without_transfer_the_path_starts_at_its_first_point(robot, path):
+    timed = time_joint_path(path, robot.limits, RATE, from_q_start=False)
+    assert timed.path_start_s == 0.0
+    np.testing.assert_allclose(timed.positions[0], path.positions[0], atol=1e-12)
+    assert timed.max_deviation_m <= 0.005
+
+
+@pytest.mark.parametrize("rate", [100.0, 125.0, 500.0])
+def test_other_control_rates(robot, path, rate):
+    timed = time_joint_path(path, robot.limits, rate)
+    np.testing.assert_allclose(np.diff(timed.times), 1.0 / rate, rtol=0, atol=1e-12)
+    assert timed.max_deviation_m <= 0.005
+
+
+def test_picks_across_the_workspace_stay_within_limits_and_bound(robot):
+    rng = np.random.default_rng(7)
+    for _ in range(8):
+        x, y, yaw = rng.uniform(0.4, 0.6), rng.uniform(-0.2, 0.2), rng.uniform(-2.0, 2.0)
+        W = make_transform(rot_z(yaw), [x, y, 0.0]) @ pick_waypoints((0.0, 0.0, 0.0))
+        path = robot.solve_trajectory_ik(W, robot.home)
+        _check_trajectory(robot, path, time_joint_path(path, robot.limits, RATE))
+
+
+def test_pass_through_velocities_properties(robot):
+    limits = robot.limits
+    rng = np.random.default_rng(8)
+    # A straight joint-space line: velocities along it, nonzero inside, zero at the ends.
+    direction = rng.normal(size=6)
+    line = robot.home + np.linspace(0.0, 0.6, 8)[:, None] * direction / np.linalg.norm(direction)
+    V = pass_through_velocities(line, limits)
+    np.testing.assert_allclose(V[[0, -1]], 0.0)
+    for v in V[1:-1]:
+        assert np.linalg.norm(v) > 0
+        cos = v @ direction / (np.linalg.norm(v) * np.linalg.norm(direction))
+        assert cos == pytest.approx(1.0, abs=1e-9)
+    # A reversal is a sharp corner: the arm stops there.
+    corner = np.array([robot.home, robot.home + 0.3, robot.home])
+    np.testing.assert_allclose(pass_through_velocities(corner, limits)[1], 0.0)
+    # Random paths: within the velocity limit, and every segment's speed changes fit.
+    for _ in range(20):
+        points = robot.home + np.cumsum(rng.normal(0, 0.08, (10, 6)), axis=0)
+        V = pass_through_velocities(points, limits)
+        assert (np.abs(V) <= limits.velocity * (1 + 1e-12)).all()
+        D = np.diff(points, axis=0)
+        for k in range(len(D)):
+            assert _feasible_scale(V[k], V[k + 1], D[k], 0.8 * limits.acceleration,
+                                   0.8 * limits.jerk) > 0.999
+
+
+def test_a_straight_joint_line_is_timed_near_the_line(robot):
+    # Ruckig's phase synchronisation keeps rest-to-rest segments exactly on the line; with
+    # pass-through velocities it falls back to time synchronisation, which bends a little.
+    rng = np.random.default_rng(9)
+    direction = rng.normal(size=6)
+    direction /= np.linalg.norm(direction)
+    line = robot.home + np.linspace(0.0, 0.5, 6)[:, None] * direction
+    poses = robot.fk_batch(line)
+    path = robot.solve_trajectory_ik(poses[[0]], robot.home)
+    straight = replace(path, positions=line, poses_base=poses, segment=np.zeros(6, dtype=int),
+                       waypoints_base=poses[[0, -1]], max_dev_m=1.0)
+    timed = time_joint_path(straight, robot.limits, RATE, from_q_start=False)
+    offsets = timed.positions - robot.home
+    along = offsets @ direction
+    assert np.linalg.norm(offsets - along[:, None] * direction, axis=1).max() < 0.01
+    assert (np.diff(along) >= -1e-9).all()
+    assert along[-1] == pytest.approx(0.5)
+    single = replace(straight, positions=line[[0, -1]], segment=np.zeros(2, dtype=int))
+    rest = time_joint_path(single, robot.limits, RATE, from_q_start=False)
+    offsets = rest.positions - robot.home
+    along = offsets @ direction
+    np.testing.assert_allclose(offsets, along[:, None] * direction, atol=1e-9)
+    assert timed.duration_s < rest.duration_s * 1.5
+
+
+def test_timing_errors_name_the_problem(robot, path):
+    with pytest.raises(TimingError, match="control_rate_hz must be a number in"):
+        time_joint_path(path, robot.limits, 0.0)
+    with pytest.raises(TimingError, match="control_rate_hz"):
+        time_joint_path(path, robot.limits, float("nan"))
+    outside = replace(path, positions=path.positions + np.array([0, 5.0, 0, 0, 0, 0]))
+    with pytest.raises(TimingError, match="leaves the position limits"):
+        time_joint_path(outside, robot.limits, RATE)
+    with pytest.raises(TimingError, match=r"must be \(M, 6\)"):
+        time_joint_path(replace(path, positions=path.positions[:, :5]), robot.limits, RATE)
+    # A joint path whose straight lines already stray from the planned path cannot be fixed by
+    # timing: the error gives the figure.
+    detour = path.positions.copy()
+    detour[len(detour) // 2] += 0.3
+    with pytest.raises(TimingError, match=r"leaves the planned Cartesian path by \d+\.\d+ mm"):
+        time_joint_path(replace(path, positions=detour), robot.limits, RATE)
