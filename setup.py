@@ -47,6 +47,9 @@ setup(
         "numba>=0.59",
         "tqdm>=4.60",
         "torch>=2.2",
+        "pin>=3.0",
+        "ruckig>=0.12",
+        "example-robot-data>=4.1",
     ],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels. ros-wheels-bootstrapper installs a .pth hook that puts
