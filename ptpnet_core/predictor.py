@@ -56,7 +56,8 @@ def _to_input(x: np.ndarray, device: torch.device) -> torch.Tensor:
 class TrajectoryPredictor:
     """One masked RGB-D frame → N camera-frame poses of the hook tool frame E.
 
-    :param model: a ``PtPNet`` (its ``config`` fixes input size and normalisation).
+    :param model: a ``PtPNet`` (its ``config`` fixes input size and normalisation). The
+        predictor takes it over: it is put in eval mode and moved to ``device``, not copied.
     :param device: ``"cpu"`` (default) or ``"cuda"``.
     """
 
@@ -124,7 +125,8 @@ class TrajectoryPredictor:
 class MaskPredictor:
     """One unmasked RGB-D frame → the shoe mask at the frame's full resolution.
 
-    :param model: a ``UNet`` (its ``config`` fixes the reduced input size and normalisation).
+    :param model: a ``UNet`` (its ``config`` fixes the reduced input size and normalisation);
+        taken over like ``TrajectoryPredictor``'s.
     :param device: ``"cpu"`` (default) or ``"cuda"``.
     :param threshold: probability above which a pixel is shoe.
     """
