@@ -11,9 +11,20 @@ from setuptools import find_packages, setup
 PACKAGE = "ptpnet_ros"
 HERE = Path(__file__).resolve().parent
 
-# Every executable `ros2 run ptpnet_ros <name>` resolves; nodes are added by the node issue.
+# Every executable `ros2 run ptpnet_ros <name>` resolves: one module with a main() per node.
+NODES = (
+    "rgbd_ingest",
+    "segmentation",
+    "inference",
+    "camera_to_robot",
+    "trajectory_streamer",
+    "pick_coordinator",
+    "sim_camera",
+    "sim_arm",
+)
 CONSOLE_SCRIPTS = [
     "ptpnet = ptpnet_core.cli:main",
+    *(f"{node} = ptpnet_ros.{node}:main" for node in NODES),
 ]
 
 
