@@ -538,14 +538,16 @@ class _Judgement:
             where = self.T_S_W @ dense_W[first_shoe]
             return _fail(
                 Outcome.PENETRATES_SHOE,
-                f"the hook penetrates the shoe by {figures['max_penetration_m'] * 1000:.1f} mm "
+                "penetrates the shoe: the hook goes "
+                f"{figures['max_penetration_m'] * 1000:.1f} mm into it "
                 f"on the approach (tolerance {self.cfg.shoe_tolerance_m * 1000:.1f} mm), first "
                 f"at {first_shoe / max(n, 1):.0%} of it with E at "
                 f"{_fmt_point(where[:3, 3])} in S", **figures)
         where = dense_W[first_table]
         return _fail(
             Outcome.HITS_TABLE,
-            f"the hook reaches {figures['max_table_penetration_m'] * 1000:.1f} mm below the "
+            f"hits the table: the hook reaches {figures['max_table_penetration_m'] * 1000:.1f} "
+            "mm below the "
             f"table top on the approach (tolerance {self.cfg.table_tolerance_m * 1000:.1f} mm), "
             f"first at {first_table / max(n, 1):.0%} of it with E at "
             f"{_fmt_point(where[:3, 3])} in W", **figures)

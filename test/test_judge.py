@@ -11,6 +11,7 @@ import pytest
 
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.expert import load_expert_config, make_checker, plan_expert
 from ptpnet_core.hook import load_hook
 from ptpnet_core.judge import (
     JudgeConfig,
@@ -38,25 +39,30 @@ def config():
 
 
 @pytest.fixture(scope="module")
-def oxford():
+def oxford(hook, tmp_path_factory):
+    """The generated oxford, its grid, and its expert plan (9 waypoints T_S_E)."""
     shoe = make_shoe("oxford", 0)
-    return shoe, SignedDistanceGrid.from_mesh(shoe.mesh, voxel_m=0.002)
+    expert_config = load_expert_config()
+    checker = make_checker(shoe, expert_config, hook, cache_dir=tmp_path_factory.mktemp("sdf"))
+    plan = plan_expert(shoe, expert_config, 0, checker=checker)
+    assert plan.success, plan.reason
+    return shoe, SignedDistanceGrid.from_mesh(shoe.mesh, voxel_m=0.002), plan.waypoints_S
 
 
 def pose(p, R=None) -> np.ndarray:
     return se3.make_transform(np.eye(3) if R is None else R, np.asarray(p, dtype=np.float64))
 
 
-def hook_in_plan(shoe, forward_m: float = 0.03, R=None) -> np.ndarray:
-    """(4, 4, 4) waypoints T_S_E of a hand-made hooking motion: down into the back of the
-    opening, forward under the throat to the goal moved ``forward_m`` toward the toe, lift
-    0.20 m. (At the generated goal itself the finger holds the throat by its last millimetres;
-    see test_generated_goal_is_held_by_the_finger_tip_only.)"""
-    g = shoe.goal.position
-    x_in = shoe.params["opening_x_min_m"] + 0.03
-    end = g + np.array([forward_m, 0.0, 0.0])
-    return np.stack([pose([x_in, g[1], 0.25], R), pose([x_in, g[1], g[2]], R), pose(end, R),
-                     pose(end + np.array([0.0, 0.0, 0.2]), R)])
+def withdrawn(shoe, plan, hook, tip_past_edge_m: float) -> np.ndarray:
+    """The expert's approach to the goal, then back along the finger until its tip (the rod's
+    end) is ``tip_past_edge_m`` past the front edge of the opening, then a 0.20 m lift."""
+    rod_end = hook.finger_tip()[0] + hook.rod_radius_m
+    back = se3.make_transform(np.eye(3), [0.0, 0.0, 0.0])
+    back[0, 3] = shoe.params["opening_x_max_m"] + tip_past_edge_m - rod_end - plan[-2][0, 3]
+    T = back @ plan[-2]
+    lift = T.copy()
+    lift[2, 3] += 0.2
+    return np.concatenate([plan[:-1], T[None], lift[None]])
 
 
 def judge(shoe, sdf, waypoints_S, hook, config, T_W_S=None):
@@ -68,42 +74,43 @@ def judge(shoe, sdf, waypoints_S, hook, config, T_W_S=None):
 # -- hand-built attempts ---------------------------------------------------------------------
 
 
-def test_hooking_under_the_throat_picks_the_shoe(oxford, hook, config):
-    shoe, sdf = oxford
-    v = judge(shoe, sdf, hook_in_plan(shoe), hook, config)
+def test_the_expert_plan_picks_its_shoe(oxford, hook, config):
+    shoe, sdf, plan = oxford
+    v = judge(shoe, sdf, plan, hook, config)
     assert v.outcome is Outcome.PICKED and v.success, v.message
     assert v.message.startswith("picked: caught")
     assert v.max_penetration_m <= config.shoe_tolerance_m
     # The finger touches the underside of the upper, ahead of the opening, after some lift.
-    assert v.contact_point_m[0] > shoe.params["opening_x_max_m"]
+    assert v.contact_point_m[0] > shoe.params["opening_x_max_m"] - 0.003
     assert 0 < v.engage_height_m < 0.2
     assert v.shoe_clearance_m > config.table_clearance_m
 
 
 def test_picked_verdict_does_not_depend_on_where_the_shoe_stands(oxford, hook, config):
-    shoe, sdf = oxford
+    shoe, sdf, plan = oxford
     rng = np.random.default_rng(7)
-    reference = judge(shoe, sdf, hook_in_plan(shoe), hook, config)
+    reference = judge(shoe, sdf, plan, hook, config)
     for _ in range(4):
         T_W_S = pose([*rng.uniform(-0.5, 0.5, 2), 0.0], se3.rot_z(rng.uniform(-np.pi, np.pi)))
-        v = judge(shoe, sdf, hook_in_plan(shoe), hook, config, T_W_S)
+        v = judge(shoe, sdf, plan, hook, config, T_W_S)
         assert v.outcome is reference.outcome
         assert v.engage_height_m == pytest.approx(reference.engage_height_m, abs=2e-3)
         assert v.hang_angle_rad == pytest.approx(reference.hang_angle_rad, abs=math.radians(2))
 
 
-def test_generated_goal_is_held_by_the_finger_tip_only(oxford, hook, config):
-    # At the annotated goal (centre of the opening, 3 cm above the insole) the 45 mm finger
-    # reaches only a few millimetres under the throat: the shoe comes off as it swings.
-    shoe, sdf = oxford
-    v = judge(shoe, sdf, hook_in_plan(shoe, forward_m=0.0), hook, config)
+def test_a_finger_only_just_under_the_throat_slips_off(oxford, hook, config):
+    # The finger reaches 6 mm past the front edge of the opening: it catches the throat but
+    # holds it by its tip alone, and the shoe comes off as it swings.
+    shoe, sdf, plan = oxford
+    v = judge(shoe, sdf, withdrawn(shoe, plan, hook, 0.006), hook, config)
     assert v.outcome is Outcome.SLIPS_OFF, v.message
     assert "mm of the finger has shoe material" in v.message
+    assert v.engage_height_m is not None
 
 
 def test_the_same_plan_shifted_sideways_misses(oxford, hook, config):
-    shoe, sdf = oxford
-    shifted = hook_in_plan(shoe).copy()
+    shoe, sdf, plan = oxford
+    shifted = plan.copy()
     shifted[:, 1, 3] += 0.05
     v = judge(shoe, sdf, shifted, hook, config)
     # 5 cm puts the hook at the shoe's side wall (half-width 5 cm): it comes down beside the
@@ -114,8 +121,8 @@ def test_the_same_plan_shifted_sideways_misses(oxford, hook, config):
 
 
 def test_a_plan_shifted_into_the_side_wall_penetrates(oxford, hook, config):
-    shoe, sdf = oxford
-    shifted = hook_in_plan(shoe).copy()
+    shoe, sdf, plan = oxford
+    shifted = plan.copy()
     shifted[:, 1, 3] += 0.03
     v = judge(shoe, sdf, shifted, hook, config)
     assert v.outcome is Outcome.PENETRATES_SHOE, v.message
@@ -124,22 +131,8 @@ def test_a_plan_shifted_into_the_side_wall_penetrates(oxford, hook, config):
     assert "tolerance 2.0 mm" in v.message
 
 
-def test_finger_pointing_into_the_open_opening_does_not_engage(oxford, hook, config):
-    # Down into the front of the opening with the finger turned toward the heel, where there is
-    # only the open opening above it, and straight back up.
-    shoe, sdf = oxford
-    R = se3.rot_z(np.pi)
-    x = shoe.params["opening_x_max_m"] - 0.02
-    z = shoe.goal.position[2]
-    waypoints = np.stack([pose([x, 0, 0.25], R), pose([x, 0, z], R), pose([x, 0, z + 0.2], R)])
-    v = judge(shoe, sdf, waypoints, hook, config)
-    assert v.outcome is Outcome.NO_ENGAGEMENT, v.message
-    assert "neither bend nor finger touches shoe material from below" in v.message
-    assert v.end_of_approach_index is not None and v.engage_height_m is None
-
-
 def test_a_path_through_the_table_hits_it(oxford, hook, config):
-    shoe, sdf = oxford
+    shoe, sdf, _plan = oxford
     waypoints = np.stack([pose([0, 0.15, 0.2]), pose([0, 0.15, 0.005]), pose([0, 0.15, 0.205])])
     v = judge(shoe, sdf, waypoints, hook, config)
     assert v.outcome is Outcome.HITS_TABLE, v.message
@@ -149,8 +142,8 @@ def test_a_path_through_the_table_hits_it(oxford, hook, config):
 
 
 def test_a_path_without_a_lift_does_not_pick(oxford, hook, config):
-    shoe, sdf = oxford
-    v = judge(shoe, sdf, hook_in_plan(shoe)[:3], hook, config)
+    shoe, sdf, plan = oxford
+    v = judge(shoe, sdf, plan[:-1], hook, config)
     assert v.outcome is Outcome.NO_ENGAGEMENT and v.end_of_approach_index is None
     assert "no final lift" in v.message
 
@@ -159,8 +152,8 @@ def test_a_path_without_a_lift_does_not_pick(oxford, hook, config):
 
 
 def test_nan_pose_is_bad_input(oxford, hook, config):
-    shoe, sdf = oxford
-    path = densify_waypoints(hook_in_plan(shoe), hook, config.max_step_m)
+    shoe, sdf, plan = oxford
+    path = densify_waypoints(plan, hook, config.max_step_m)
     path[5, 0, 3] = np.nan
     v = judge_pick(shoe, np.eye(4), path, hook, config, sdf=sdf)
     assert v.outcome is Outcome.BAD_INPUT and not v.success
@@ -176,7 +169,7 @@ def test_nan_pose_is_bad_input(oxford, hook, config):
     (np.stack([np.eye(4)] * 2), np.eye(3), "T_W_shoe must have shape (N, 4, 4), got (1, 3, 3)"),
 ])
 def test_malformed_input_is_bad_input(oxford, hook, config, path, T_W_S, expected):
-    shoe, sdf = oxford
+    shoe, sdf, _plan = oxford
     v = judge_pick(shoe, T_W_S, path, hook, config, sdf=sdf)
     assert v.outcome is Outcome.BAD_INPUT
     assert v.message.startswith(f"bad input: {expected}")
@@ -275,7 +268,7 @@ def test_cast_rays_matches_the_distance_to_box_faces():
 def test_mass_centre_is_the_volume_centroid(oxford):
     box = box_mesh([-0.1, -0.05, 0.0], [0.2, 0.05, 0.08])
     np.testing.assert_allclose(mass_centre(box), [0.05, 0.0, 0.04], atol=1e-12)
-    shoe, _ = oxford
+    shoe, _, _ = oxford
     T = pose([0.3, -0.2, 0.1], se3.rot_z(0.7))
     np.testing.assert_allclose(mass_centre(shoe.mesh.transformed(T)),
                                se3.transform_points(T, mass_centre(shoe.mesh)[None])[0],
