@@ -1,0 +1,84 @@
+"""``ptpnet dataset``: generate the training dataset (shoes → expert trajectories → rig views)
+and summarise one on disk."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "dataset", help="generate or inspect the training dataset",
+        description="Generate the dataset of docs/dataset_format.md (one expert trajectory and "
+                    "the rig views of every shoe of the splits), or summarise one.")
+    verbs = p.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
+    make = verbs.add_parser("make", help="generate a dataset",
+                            description="Plan, render and write every shoe of the splits of "
+                                        "the config, in parallel, then the manifest.")
+    make.add_argument("--config", type=Path, default=None, metavar="YAML",
+                      help="dataset settings (default config/dataset.yaml)")
+    make.add_argument("--out", type=Path, default=None, metavar="DIR",
+                      help="output directory (default data/ptpnet)")
+    make.add_argument("--workers", type=int, default=1, metavar="N",
+                      help="processes generating shoes in parallel (default 1)")
+    make.add_argument("--overwrite", action="store_true",
+                      help="write into a directory that already holds a dataset")
+    make.add_argument("--json", action="store_true", help="print the summary as JSON")
+    make.set_defaults(func=run_make)
+    info = verbs.add_parser("info", help="counts per split and family, failures, size on disk")
+    info.add_argument("root", type=Path, metavar="DIR", help="a dataset directory")
+    info.add_argument("--json", action="store_true", help="print as JSON")
+    info.set_defaults(func=run_info)
+
+
+def _print_info(info: dict) -> None:
+    from ptpnet_core.cli.output import print_table
+
+    counts = info["counts"]
+    width, height = info["resolution"]
+    print(f"{info['root']}: {counts['shoes']} shoes, {counts['views']} views at "
+          f"{width}x{height}, {info['size_bytes'] / 2**20:.1f} MiB")
+    print_table([{"split": s, **c} for s, c in counts["per_split"].items()],
+                ["split", "shoes", "views"])
+    print_table([{"family": f, **c} for f, c in counts["per_family"].items()],
+                ["family", "shoes", "views"])
+    if info["failures"]:
+        print(f"{len(info['failures'])} shoes skipped:")
+        print_table(info["failures"], ["name", "split", "status", "reason"])
+
+
+def run_make(args: argparse.Namespace) -> int:
+    import time
+
+    from ptpnet_core.cli.output import print_json
+    from ptpnet_core.dataset import (
+        DEFAULT_OUT_DIR,
+        dataset_info,
+        load_dataset_config,
+        make_dataset,
+    )
+
+    config = load_dataset_config(args.config)
+    out = args.out or DEFAULT_OUT_DIR
+    start = time.perf_counter()
+    make_dataset(config, out, workers=args.workers, progress=True, overwrite=args.overwrite)
+    info = {**dataset_info(out), "seconds": time.perf_counter() - start}
+    if args.json:
+        print_json(info)
+    else:
+        _print_info(info)
+        print(f"generated in {info['seconds']:.1f} s")
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from ptpnet_core.cli.output import print_json
+    from ptpnet_core.dataset import dataset_info
+
+    info = dataset_info(args.root)
+    if args.json:
+        print_json(info)
+    else:
+        _print_info(info)
+    return 0
