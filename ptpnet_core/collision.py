@@ -24,43 +24,67 @@ from ptpnet_core.sdf import SignedDistanceGrid, sample_trilinear
 
 #: Below this many poses the kernel runs on one thread (threads cost more than they save).
 PARALLEL_MIN_POSES = 512
+#: Spheres a group holds: each pose looks up one distance per group to decide whether to skip it.
+GROUP_SIZE = 8
 #: How far a rotation block may be from orthonormal (max |RᵀR − I|) and still count as rigid.
 RIGID_TOLERANCE = 1e-6
 
 
 @numba.njit(cache=True, inline="always")
-def _pose_clearance(T, centres, parts, radius, table_z, values, origin, h, out_row, stop):
-    """Per-part minimum clearance of one pose into ``out_row`` (as many entries as parts);
-    returns early, with a value <= ``stop`` in it, once any sphere reaches ``stop``."""
+def _pose_clearance(T, centres, parts, groups, group_centre, group_radius, lipschitz, radius,
+                    table_z, values, origin, h, out_row, stop, prune_above):
+    """Per-part minimum clearance of one pose into ``out_row`` (as many entries as parts).
+
+    Spheres come in groups (``groups`` (G+1,) start indices, each group within one part,
+    bounded by a ball ``group_centre``, ``group_radius`` in E). A group is skipped when a lower
+    bound on its clearance (the distance at the ball's centre minus ``lipschitz`` × radius)
+    shows that it cannot lower its part's minimum or reach ``prune_above``. Returns early, with
+    a value <= ``stop`` in ``out_row``, once any sphere reaches ``stop``."""
     for p in range(out_row.shape[0]):
         out_row[p] = np.inf
-    for s in range(centres.shape[0]):
-        cx, cy, cz = centres[s, 0], centres[s, 1], centres[s, 2]
-        x = T[0, 0] * cx + T[0, 1] * cy + T[0, 2] * cz + T[0, 3]
-        y = T[1, 0] * cx + T[1, 1] * cy + T[1, 2] * cz + T[1, 3]
-        z = T[2, 0] * cx + T[2, 1] * cy + T[2, 2] * cz + T[2, 3]
-        c = z - table_z
-        d = sample_trilinear(values, origin, h, x, y, z)
-        if d < c:
-            c = d
-        c -= radius
-        part = parts[s]
-        if c < out_row[part]:
-            out_row[part] = c
-            if c <= stop:
-                return
+    for g in range(groups.shape[0] - 1):
+        part = parts[groups[g]]
+        gx, gy, gz = group_centre[g, 0], group_centre[g, 1], group_centre[g, 2]
+        x = T[0, 0] * gx + T[0, 1] * gy + T[0, 2] * gz + T[0, 3]
+        y = T[1, 0] * gx + T[1, 1] * gy + T[1, 2] * gz + T[1, 3]
+        z = T[2, 0] * gx + T[2, 1] * gy + T[2, 2] * gz + T[2, 3]
+        rho = group_radius[g]
+        bound = min(z - rho - table_z,
+                    sample_trilinear(values, origin, h, x, y, z) - lipschitz * rho)
+        # The small slack keeps the bound safe against rounding.
+        bound -= radius + 1e-9
+        if bound >= out_row[part] or bound > prune_above:
+            continue
+        for s in range(groups[g], groups[g + 1]):
+            cx, cy, cz = centres[s, 0], centres[s, 1], centres[s, 2]
+            x = T[0, 0] * cx + T[0, 1] * cy + T[0, 2] * cz + T[0, 3]
+            y = T[1, 0] * cx + T[1, 1] * cy + T[1, 2] * cz + T[1, 3]
+            z = T[2, 0] * cx + T[2, 1] * cy + T[2, 2] * cz + T[2, 3]
+            c = z - table_z
+            d = sample_trilinear(values, origin, h, x, y, z)
+            if d < c:
+                c = d
+            c -= radius
+            if c < out_row[part]:
+                out_row[part] = c
+                if c <= stop:
+                    return
 
 
 @numba.njit(cache=True)
-def _clearance_serial(T, centres, parts, radius, table_z, values, origin, h, out, stop):
+def _clearance_serial(T, centres, parts, groups, group_centre, group_radius, lipschitz, radius,
+                      table_z, values, origin, h, out, stop, prune_above):
     for m in range(T.shape[0]):
-        _pose_clearance(T[m], centres, parts, radius, table_z, values, origin, h, out[m], stop)
+        _pose_clearance(T[m], centres, parts, groups, group_centre, group_radius, lipschitz,
+                        radius, table_z, values, origin, h, out[m], stop, prune_above)
 
 
 @numba.njit(cache=True, parallel=True)
-def _clearance_parallel(T, centres, parts, radius, table_z, values, origin, h, out, stop):
+def _clearance_parallel(T, centres, parts, groups, group_centre, group_radius, lipschitz,
+                        radius, table_z, values, origin, h, out, stop, prune_above):
     for m in numba.prange(T.shape[0]):
-        _pose_clearance(T[m], centres, parts, radius, table_z, values, origin, h, out[m], stop)
+        _pose_clearance(T[m], centres, parts, groups, group_centre, group_radius, lipschitz,
+                        radius, table_z, values, origin, h, out[m], stop, prune_above)
 
 
 @numba.njit(cache=True)
@@ -140,15 +164,29 @@ class HookCollisionChecker:
         self._parts = np.ascontiguousarray(parts[order])
         self._no_parts = np.zeros(len(order), dtype=np.int64)
         self.radius = float(radius)
+        # Groups of up to GROUP_SIZE consecutive spheres of one part, each bounded by a ball.
+        starts = [0]
+        for i in range(1, len(order) + 1):
+            if (i == len(order) or self._parts[i] != self._parts[starts[-1]]
+                    or i - starts[-1] == GROUP_SIZE):
+                starts.append(i)
+        self._groups = np.array(starts, dtype=np.int64)
+        chunks = [self._centres[a:b] for a, b in itertools.pairwise(starts)]
+        self._group_centre = np.array([(c.min(axis=0) + c.max(axis=0)) / 2 for c in chunks])
+        self._group_radius = np.array([np.linalg.norm(c - m, axis=1).max()
+                                       for c, m in zip(chunks, self._group_centre, strict=True)])
+        self._lipschitz = sdf.lipschitz()
 
-    def _run(self, T: np.ndarray, parts: np.ndarray, n_parts: int, stop: float) -> np.ndarray:
+    def _run(self, T: np.ndarray, parts: np.ndarray, n_parts: int, stop: float,
+             prune_above: float) -> np.ndarray:
         T = _as_poses(T)
         batch = T.shape[:-2]
         flat = T.reshape(-1, 4, 4)
         out = np.empty((len(flat), n_parts))
         kernel = _clearance_parallel if len(flat) >= PARALLEL_MIN_POSES else _clearance_serial
-        kernel(flat, self._centres, parts, self.radius, self.table_z, self.sdf.values,
-               self.sdf.origin, self.sdf.voxel_m, out, stop)
+        kernel(flat, self._centres, parts, self._groups, self._group_centre, self._group_radius,
+               self._lipschitz, self.radius, self.table_z, self.sdf.values, self.sdf.origin,
+               self.sdf.voxel_m, out, stop, prune_above)
         return out.reshape(*batch, n_parts)
 
     def clearance(self, T_S_E: np.ndarray) -> np.ndarray:
@@ -158,7 +196,7 @@ class HookCollisionChecker:
 
         :raises GeometryError: on a wrong shape, NaN/inf or a non-rigid transform.
         """
-        return self._run(T_S_E, self._no_parts, 1, -np.inf)[..., 0]
+        return self._run(T_S_E, self._no_parts, 1, -np.inf, np.inf)[..., 0]
 
     def clearance_per_part(self, T_S_E: np.ndarray) -> dict[str, np.ndarray]:
         """Clearance of each part of the hook: ``{"shaft": (...), "bend": (...), "finger":
@@ -166,7 +204,7 @@ class HookCollisionChecker:
 
         :raises GeometryError: on a wrong shape, NaN/inf or a non-rigid transform.
         """
-        out = self._run(T_S_E, self._parts, len(PARTS), -np.inf)
+        out = self._run(T_S_E, self._parts, len(PARTS), -np.inf, np.inf)
         return {name: out[..., i] for i, name in enumerate(PARTS)}
 
     def is_free(self, T_S_E: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
@@ -177,7 +215,8 @@ class HookCollisionChecker:
         """
         if not math.isfinite(margin_m):
             raise GeometryError(f"margin_m must be a finite number of metres, got {margin_m}")
-        return self._run(T_S_E, self._no_parts, 1, float(margin_m))[..., 0] > margin_m
+        margin = float(margin_m)
+        return self._run(T_S_E, self._no_parts, 1, margin, margin)[..., 0] > margin
 
     def path_poses(self, T_path: np.ndarray, step_m: float = 0.002) -> np.ndarray:
         """(P, 4, 4) poses along a path of (K, 4, 4) waypoints, each segment interpolated

@@ -14,6 +14,8 @@ from ptpnet_core.collision import PARALLEL_MIN_POSES, HookCollisionChecker, meas
 from ptpnet_core.errors import GeometryError
 from ptpnet_core.hook import PARTS, load_hook
 from ptpnet_core.mesh import TriangleMesh
+from ptpnet_core.mesh_io import read_mesh
+from ptpnet_core.paths import scans_dir
 from ptpnet_core.sdf import SignedDistanceGrid
 
 H = 0.001
@@ -187,12 +189,16 @@ def test_penetration_depth_inside_the_floor(hook, checker):
     assert not checker.is_free(T)
 
 
-def test_kernel_equals_the_numpy_formula(hook, sdf, checker):
-    rng = np.random.default_rng(2)
-    T = random_poses(rng, 300)
+def numpy_clearances(hook, sdf, T, table_z):
+    """(M, K) clearance of every sphere, computed plainly."""
     centres, r = hook.collision_spheres()
     world = np.einsum("mij,kj->mki", T[:, :3, :3], centres) + T[:, None, :3, 3]
-    each = np.minimum(sdf.query(world), world[..., 2] - 0.0) - r
+    return np.minimum(sdf.query(world), world[..., 2] - table_z) - r
+
+
+def check_against_numpy(hook, sdf, checker, T):
+    each = numpy_clearances(hook, sdf, T, checker.table_z)
+    # Exact: skipping groups of spheres by their Lipschitz bound never skips the minimum.
     np.testing.assert_allclose(checker.clearance(T), each.min(axis=1), rtol=0, atol=1e-12)
     parts = checker.clearance_per_part(T)
     for i, name in enumerate(PARTS):
@@ -200,6 +206,27 @@ def test_kernel_equals_the_numpy_formula(hook, sdf, checker):
                                    rtol=0, atol=1e-12)
     np.testing.assert_array_equal(np.minimum.reduce([parts[p] for p in PARTS]),
                                   checker.clearance(T))
+    for margin in (-0.003, 0.0, 0.005):
+        np.testing.assert_array_equal(checker.is_free(T, margin), each.min(axis=1) > margin)
+
+
+def test_kernel_equals_the_numpy_formula(hook, sdf, checker):
+    rng = np.random.default_rng(2)
+    check_against_numpy(hook, sdf, checker, np.concatenate([random_poses(rng, 300),
+                                                             hanging_poses(rng, 100)]))
+
+
+def test_kernel_equals_the_numpy_formula_on_a_scan(hook):
+    name = sorted(p.name for p in scans_dir().iterdir() if (p / "mesh.ply").is_file())[0]
+    sdf = SignedDistanceGrid.from_mesh(read_mesh(scans_dir() / name / "mesh.ply"))
+    checker = HookCollisionChecker(hook, sdf, table_z=0.0)
+    rng = np.random.default_rng(8)
+    lo, hi = sdf.bounds()
+    R = se3.sample_uniform_rotations(rng, 8000)
+    R = R[R[:, 2, 2] > 0.0][:2000]
+    T = se3.make_transform(R, rng.uniform(lo + 0.03, hi - 0.03, (len(R), 3)))
+    check_against_numpy(hook, sdf, checker, T)
+    assert 0.1 < checker.is_free(T).mean() < 0.9
 
 
 def test_batched_equals_one_by_one(checker):
