@@ -21,14 +21,14 @@ Edge checking and the clearance guarantee. ``DiscretisedEdgeChecker`` splits an 
 ``n = ⌈bound/δ⌉`` equal steps, so that no body point moves more than the resolution δ between
 consecutive checks, and evaluates all ``n + 1`` poses (both ends included) in one batched call of
 the clearance function. Suppose the clearance ``c(T)`` is the minimum over body points of a
-1-Lipschitz signed distance (true of a signed distance field and of the height above a plane)
-and every checked pose has ``c ≥ m`` (the margin). Take any intermediate pose and any body point:
-that point's path between the two neighbouring checks has length ≤ δ, so it lies within δ/2 of
-the point's position at one of them, where its signed distance was ≥ m. Hence
-**c ≥ m − δ/2 everywhere along a free edge**: a penetration deeper than a tolerance τ cannot slip
-between checks when ``δ ≤ 2·(m + τ)``, and ``δ = 2m`` guarantees no contact at all. (The
-guarantee is about the clearance function; how well that function matches the true geometry is
-the collision model's accuracy, e.g. a grid's interpolation error.)
+function of position that is L-Lipschitz (L = 1 for an exact signed distance and for the height
+above a plane; up to √3 for trilinear interpolation of a sampled one, each axis's slope being at
+most 1) and every checked pose has ``c ≥ m`` (the margin). Take any intermediate pose and any
+body point: that point's path between the two neighbouring checks has length ≤ δ, so it lies
+within δ/2 of the point's position at one of them, where the function was ≥ m. Hence
+**c ≥ m − L·δ/2 everywhere along a free edge**: a penetration deeper than a tolerance τ cannot
+slip between checks when ``δ ≤ 2·(m + τ)/L`` (``resolution_for``). (The guarantee is about the
+clearance function; how well it matches the true geometry is the collision model's accuracy.)
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ptpnet_core import se3
@@ -114,12 +115,16 @@ class RrtParams:
     :param max_iterations: samples to draw before giving up (≥ 1).
     :param time_limit_s: wall-clock budget in seconds (> 0).
     :param goal_bias: probability in [0, 1) that a sample is the other tree's root.
+    :param greedy_extend: extend toward the sample until blocked (as motion-planners'
+        ``rrt_connect`` does) rather than by one step (Kuffner & LaValle's EXTEND); the connect
+        toward the new node is greedy either way.
     :raises ConfigError: on a value out of range, naming the field.
     """
 
     max_iterations: int = 5000
     time_limit_s: float = 1.0
     goal_bias: float = 0.1
+    greedy_extend: bool = True
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
@@ -142,6 +147,127 @@ def _check_pose(T: np.ndarray, what: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
+# Fast paths of se3 for the planner, which handles one pose or one edge at a time thousands of
+# times a plan: the general batched numpy versions cost 0.03–0.2 ms a call in overhead alone,
+# more than checking the edge. Same formulas (and slerp's lerp threshold) as se3, jitted; tests
+# hold them to se3 within rounding.
+
+
+@numba.njit(cache=True)
+def _quaternion(R, q):
+    """Unit quaternion [w, x, y, z], w ≥ 0, of one 3×3 rotation into q (4,). Each row of the
+    symmetric matrix K = 4·q·qᵀ is a multiple of q; the row with the largest diagonal is the best
+    conditioned (as in se3.matrix_to_quaternion)."""
+    m00, m01, m02 = R[0, 0], R[0, 1], R[0, 2]
+    m10, m11, m12 = R[1, 0], R[1, 1], R[1, 2]
+    m20, m21, m22 = R[2, 0], R[2, 1], R[2, 2]
+    d0 = 1 + m00 + m11 + m22
+    d1 = 1 + m00 - m11 - m22
+    d2 = 1 - m00 + m11 - m22
+    d3 = 1 - m00 - m11 + m22
+    if d0 >= d1 and d0 >= d2 and d0 >= d3:
+        q[0], q[1], q[2], q[3] = d0, m21 - m12, m02 - m20, m10 - m01
+    elif d1 >= d2 and d1 >= d3:
+        q[0], q[1], q[2], q[3] = m21 - m12, d1, m01 + m10, m02 + m20
+    elif d2 >= d3:
+        q[0], q[1], q[2], q[3] = m02 - m20, m01 + m10, d2, m12 + m21
+    else:
+        q[0], q[1], q[2], q[3] = m10 - m01, m02 + m20, m12 + m21, d3
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0:
+        n = -n
+    for i in range(4):
+        q[i] /= n
+
+
+@numba.njit(cache=True)
+def _quaternions(R, out):
+    for n in range(R.shape[0]):
+        _quaternion(R[n], out[n])
+
+
+@numba.njit(cache=True)
+def _interpolate(T_a, T_b, s, out):
+    """se3.interpolate_poses into out (K, 4, 4): translation linear, rotation se3.slerp."""
+    qa = np.empty(4)
+    qb = np.empty(4)
+    _quaternion(T_a[:3, :3], qa)
+    _quaternion(T_b[:3, :3], qb)
+    dot = qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3]
+    if dot < 0:
+        for i in range(4):
+            qb[i] = -qb[i]
+        dot = -dot
+    theta = math.acos(min(dot, 1.0))
+    q = np.empty(4)
+    for k in range(s.shape[0]):
+        u = s[k]
+        if dot > 0.9995:
+            for i in range(4):
+                q[i] = qa[i] + u * (qb[i] - qa[i])
+        else:
+            wa = math.sin((1 - u) * theta) / math.sin(theta)
+            wb = math.sin(u * theta) / math.sin(theta)
+            for i in range(4):
+                q[i] = wa * qa[i] + wb * qb[i]
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+        T = out[k]
+        T[0, 0] = 1 - 2 * (y * y + z * z)
+        T[0, 1] = 2 * (x * y - w * z)
+        T[0, 2] = 2 * (x * z + w * y)
+        T[1, 0] = 2 * (x * y + w * z)
+        T[1, 1] = 1 - 2 * (x * x + z * z)
+        T[1, 2] = 2 * (y * z - w * x)
+        T[2, 0] = 2 * (x * z - w * y)
+        T[2, 1] = 2 * (y * z + w * x)
+        T[2, 2] = 1 - 2 * (x * x + y * y)
+        for i in range(3):
+            T[i, 3] = T_a[i, 3] + u * (T_b[i, 3] - T_a[i, 3])
+            T[3, i] = 0.0
+        T[3, 3] = 1.0
+
+
+@numba.njit(cache=True)
+def _motion_bound(T_a, T_b, radius):
+    dx = T_b[0, 3] - T_a[0, 3]
+    dy = T_b[1, 3] - T_a[1, 3]
+    dz = T_b[2, 3] - T_a[2, 3]
+    trace = 0.0  # trace of R_aᵀ R_b
+    for i in range(3):
+        for j in range(3):
+            trace += T_a[j, i] * T_b[j, i]
+    c = max(-1.0, min(1.0, (trace - 1) / 2))
+    return math.sqrt(dx * dx + dy * dy + dz * dz) + radius * math.acos(c)
+
+
+@numba.njit(cache=True)
+def _motion_bounds(T_a, T_b, radius, out):
+    for n in range(T_a.shape[0]):
+        out[n] = _motion_bound(T_a[n], T_b[n], radius)
+
+
+def quaternions(R: np.ndarray) -> np.ndarray:
+    """(…, 4) unit quaternions [w, x, y, z], w ≥ 0, of (…, 3, 3) rotations; the values of
+    ``se3.matrix_to_quaternion``, jitted."""
+    R = np.asarray(R, dtype=np.float64)
+    flat = np.ascontiguousarray(R.reshape(-1, 3, 3))
+    out = np.empty((len(flat), 4))
+    _quaternions(flat, out)
+    return out.reshape(*R.shape[:-2], 4)
+
+
+def interpolate(T_a: np.ndarray, T_b: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) poses at fractions ``s`` ∈ [0, 1] from ``T_a`` to ``T_b``: the values of
+    ``se3.interpolate_poses`` (translation linear, rotation by ``se3.slerp``), jitted."""
+    s = np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.float64)))
+    out = np.empty((len(s), 4, 4))
+    _interpolate(np.ascontiguousarray(T_a, dtype=np.float64),
+                 np.ascontiguousarray(T_b, dtype=np.float64), s, out)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # Edge geometry
 
 
@@ -152,18 +278,23 @@ def motion_bound(T_a: np.ndarray, T_b: np.ndarray, radius_m: float) -> np.ndarra
     :param T_a, T_b: (…, 4, 4) poses, broadcast against each other.
     :returns: (…) bounds in metres.
     """
-    T_a = np.asarray(T_a, dtype=np.float64)
-    T_b = np.asarray(T_b, dtype=np.float64)
-    dt = np.linalg.norm(T_b[..., :3, 3] - T_a[..., :3, 3], axis=-1)
-    dR = np.swapaxes(T_a[..., :3, :3], -1, -2) @ T_b[..., :3, :3]
-    return dt + radius_m * se3.rotation_angle(dR)
+    T_a, T_b = np.broadcast_arrays(np.asarray(T_a, dtype=np.float64),
+                                   np.asarray(T_b, dtype=np.float64))
+    batch = T_a.shape[:-2]
+    a = np.ascontiguousarray(T_a.reshape(-1, 4, 4))
+    b = np.ascontiguousarray(T_b.reshape(-1, 4, 4))
+    out = np.empty(len(a))
+    _motion_bounds(a, b, float(radius_m), out)
+    return out.reshape(batch)
 
 
 def edge_step_count(T_a: np.ndarray, T_b: np.ndarray, radius_m: float,
                     resolution_m: float) -> int:
     """Number of equal steps ``n ≥ 1`` that keeps every body point's motion per step ≤
     ``resolution_m`` along the edge ``T_a → T_b``."""
-    bound = float(motion_bound(T_a, T_b, radius_m)) * _NLERP_RATE_SLACK
+    bound = _motion_bound(np.ascontiguousarray(T_a, dtype=np.float64),
+                          np.ascontiguousarray(T_b, dtype=np.float64),
+                          float(radius_m)) * _NLERP_RATE_SLACK
     return max(1, math.ceil(bound / resolution_m))
 
 
@@ -173,8 +304,22 @@ def discretise_edge(T_a: np.ndarray, T_b: np.ndarray, radius_m: float,
     ``edge_step_count`` so no point within ``radius_m`` of the origin moves more than
     ``resolution_m`` between consecutive poses."""
     n = edge_step_count(T_a, T_b, radius_m, resolution_m)
-    return se3.interpolate_poses(np.asarray(T_a, dtype=np.float64),
-                                 np.asarray(T_b, dtype=np.float64), np.linspace(0.0, 1.0, n + 1))
+    return interpolate(np.asarray(T_a, dtype=np.float64), np.asarray(T_b, dtype=np.float64),
+                       np.linspace(0.0, 1.0, n + 1))
+
+
+def resolution_for(margin_m: float, tolerance_m: float, lipschitz: float = 1.0) -> float:
+    """The coarsest edge resolution δ = 2·(m + τ)/L at which checks with clearance ≥ ``margin_m``
+    guarantee clearance ≥ −``tolerance_m`` along the edge (metres).
+
+    :raises ConfigError: unless m + τ > 0 and L ≥ 1.
+    """
+    if not margin_m + tolerance_m > 0:
+        raise ConfigError(f"margin + tolerance must be > 0 metres, got {margin_m} + "
+                          f"{tolerance_m}")
+    if not lipschitz >= 1:
+        raise ConfigError(f"lipschitz must be >= 1 (a distance's is 1), got {lipschitz!r}")
+    return 2 * (margin_m + tolerance_m) / lipschitz
 
 
 class DiscretisedEdgeChecker:
@@ -185,27 +330,31 @@ class DiscretisedEdgeChecker:
     :param radius_m: largest distance of any body point from the body frame origin (metres).
     :param resolution_m: δ, the most any body point moves between two checks (metres).
     :param margin_m: m, the clearance a checked pose needs to count as free (metres); along a
-        free edge the clearance is then at least ``margin_m − resolution_m / 2``.
+        free edge the clearance is then at least ``margin_m − lipschitz·resolution_m / 2``.
+    :param lipschitz: L, a Lipschitz constant of the clearance in the body points' positions.
     :raises ConfigError: on a non-positive radius or resolution or a negative margin.
     """
 
     def __init__(self, clearance: Callable[[np.ndarray], np.ndarray], radius_m: float,
-                 resolution_m: float, margin_m: float) -> None:
+                 resolution_m: float, margin_m: float, lipschitz: float = 1.0) -> None:
         if not radius_m > 0:
             raise ConfigError(f"radius_m must be > 0 metres, got {radius_m!r}")
         if not resolution_m > 0:
             raise ConfigError(f"resolution_m must be > 0 metres, got {resolution_m!r}")
         if not margin_m >= 0:
             raise ConfigError(f"margin_m must be >= 0 metres, got {margin_m!r}")
+        if not lipschitz >= 1:
+            raise ConfigError(f"lipschitz must be >= 1 (a distance's is 1), got {lipschitz!r}")
         self._clearance = clearance
         self.radius_m = float(radius_m)
         self.resolution_m = float(resolution_m)
         self.margin_m = float(margin_m)
+        self.lipschitz = float(lipschitz)
         self.checks = 0
 
     def guaranteed_clearance_m(self) -> float:
-        """The clearance every point of a free edge is guaranteed to have: ``m − δ/2``."""
-        return self.margin_m - self.resolution_m / 2
+        """The clearance every point of a free edge is guaranteed to have: ``m − L·δ/2``."""
+        return self.margin_m - self.lipschitz * self.resolution_m / 2
 
     def count(self) -> int:
         """Cumulative number of poses evaluated (for ``RrtPrimitives.checks``)."""
@@ -221,8 +370,11 @@ class DiscretisedEdgeChecker:
         return bool(self.clearances(T)[0] >= self.margin_m)
 
     def edge_free(self, T_a: np.ndarray, T_b: np.ndarray) -> bool:
-        """True when every pose of the discretised edge (ends included) has clearance ≥ m."""
-        poses = discretise_edge(T_a, T_b, self.radius_m, self.resolution_m)
+        """True when every pose of the discretised edge (ends included) has clearance ≥ m.
+        The far end is checked alone first: most edges that fail, fail there, for one check."""
+        if not self.pose_free(T_b):
+            return False
+        poses = discretise_edge(T_a, T_b, self.radius_m, self.resolution_m)[:-1]
         return bool((self.clearances(poses) >= self.margin_m).all())
 
     def path_free(self, path: np.ndarray) -> bool:
@@ -240,15 +392,36 @@ class DiscretisedEdgeChecker:
 # Default primitives
 
 
-def kuffner_distance(rotation_weight: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """Kuffner's metric ``‖Δt‖ + w·(1 − |q·q'|)`` from one pose (4,4) to many (N,4,4)."""
-    if not rotation_weight >= 0:
-        raise ConfigError(f"rotation_weight must be >= 0 metres, got {rotation_weight!r}")
+class KuffnerDistance:
+    """Kuffner's metric ``‖Δt‖ + w·(1 − |q·q'|)`` (``se3.se3_distance``) from one pose (4,4) to
+    many (N,4,4). The planner's trees keep each node's features ``[t, q]`` (``features``) so a
+    nearest-neighbour query (``from_features``) converts no rotations but the query's."""
 
-    def distance(T: np.ndarray, Ts: np.ndarray) -> np.ndarray:
-        return se3.se3_distance(T, Ts, rotation_weight)
+    def __init__(self, rotation_weight: float) -> None:
+        if not rotation_weight >= 0:
+            raise ConfigError(f"rotation_weight must be >= 0 metres, got {rotation_weight!r}")
+        self.rotation_weight = float(rotation_weight)
 
-    return distance
+    @staticmethod
+    def features(Ts: np.ndarray) -> np.ndarray:
+        """(…, 7) translation and unit quaternion of (…, 4, 4) poses."""
+        Ts = np.asarray(Ts, dtype=np.float64)
+        return np.concatenate([Ts[..., :3, 3], quaternions(Ts[..., :3, :3])], axis=-1)
+
+    def from_features(self, T: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """(N,) distances from the pose ``T`` to the poses whose features are ``F`` (N, 7)."""
+        dt = np.linalg.norm(F[:, :3] - T[:3, 3], axis=1)
+        dot = np.abs(F[:, 3:] @ quaternions(T[:3, :3]))
+        return dt + self.rotation_weight * (1 - np.clip(dot, 0.0, 1.0))
+
+    def __call__(self, T: np.ndarray, Ts: np.ndarray) -> np.ndarray:
+        return self.from_features(np.asarray(T, dtype=np.float64),
+                                  self.features(Ts).reshape(-1, 7))
+
+
+def kuffner_distance(rotation_weight: float) -> KuffnerDistance:
+    """Kuffner's metric with rotation weight ``w`` metres (see ``KuffnerDistance``)."""
+    return KuffnerDistance(rotation_weight)
 
 
 def make_steer(step_m: float, radius_m: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -259,10 +432,10 @@ def make_steer(step_m: float, radius_m: float) -> Callable[[np.ndarray, np.ndarr
         raise ConfigError(f"step_m must be > 0 metres, got {step_m!r}")
 
     def steer(T_from: np.ndarray, T_to: np.ndarray) -> np.ndarray:
-        bound = float(motion_bound(T_from, T_to, radius_m))
+        bound = _motion_bound(T_from, T_to, radius_m)
         if bound <= step_m:
             return np.array(T_to, dtype=np.float64)
-        return se3.interpolate_poses(T_from, T_to, step_m / bound)[0]
+        return interpolate(T_from, T_to, step_m / bound)[0]
 
     return steer
 
@@ -290,14 +463,18 @@ def box_pose_sampler(low: np.ndarray, high: np.ndarray,
 
 
 class _Tree:
-    """Poses grown from one root, with parent links; storage doubles as it fills."""
+    """Poses grown from one root, with parent links; storage doubles as it fills. With a
+    distance that offers ``features``/``from_features`` (``KuffnerDistance``) the nodes'
+    features are kept too, so nearest-neighbour queries do not recompute them."""
 
-    def __init__(self, root: np.ndarray) -> None:
+    def __init__(self, root: np.ndarray, distance) -> None:
+        self.distance = distance
+        self.cached = hasattr(distance, "features") and hasattr(distance, "from_features")
         self.poses = np.empty((256, 4, 4))
         self.parents = np.empty(256, dtype=np.int64)
-        self.poses[0] = root
-        self.parents[0] = -1
-        self.size = 1
+        self.feats = np.empty((256, 7)) if self.cached else None
+        self.size = 0
+        self.add(root, -1)
 
     @property
     def root(self) -> np.ndarray:
@@ -307,13 +484,19 @@ class _Tree:
         if self.size == len(self.poses):
             self.poses = np.concatenate([self.poses, np.empty_like(self.poses)])
             self.parents = np.concatenate([self.parents, np.empty_like(self.parents)])
+            if self.cached:
+                self.feats = np.concatenate([self.feats, np.empty_like(self.feats)])
         self.poses[self.size] = T
         self.parents[self.size] = parent
+        if self.cached:
+            self.feats[self.size] = self.distance.features(T)
         self.size += 1
         return self.size - 1
 
-    def nearest(self, T: np.ndarray, distance) -> int:
-        return int(np.argmin(distance(T, self.poses[:self.size])))
+    def nearest(self, T: np.ndarray) -> int:
+        if self.cached:
+            return int(np.argmin(self.distance.from_features(T, self.feats[:self.size])))
+        return int(np.argmin(self.distance(T, self.poses[:self.size])))
 
     def branch(self, index: int) -> np.ndarray:
         """(k, 4, 4) poses from the root to node ``index``."""
@@ -328,9 +511,9 @@ def rrt_connect(start: np.ndarray, goal: np.ndarray, primitives: RrtPrimitives,
                 params: RrtParams, rng: np.random.Generator,
                 clock: Callable[[], float] = time.perf_counter) -> PlanResult:
     """Plan a free path from ``start`` to ``goal`` with a bidirectional RRT (Kuffner & LaValle's
-    RRT-Connect): each iteration extends one tree a step toward a sample (the other tree's root
-    with probability ``goal_bias``), greedily connects the other tree toward the new node, and
-    swaps the trees.
+    RRT-Connect): each iteration extends one tree toward a sample (the other tree's root with
+    probability ``goal_bias``) by one step or, with ``greedy_extend``, until blocked; greedily
+    connects the other tree toward the node it reached; and swaps the trees.
 
     :param start, goal: (4, 4) poses.
     :param rng: the only source of randomness: the same seed gives the same path.
@@ -368,36 +551,43 @@ def rrt_connect(start: np.ndarray, goal: np.ndarray, primitives: RrtPrimitives,
         return result(PlanStatus.SUCCESS, np.stack([start, goal]), 0,
                       "the straight edge from start to goal is free")
 
-    tree_a, tree_b = _Tree(start), _Tree(goal)
+    def out_of_time() -> bool:
+        return clock() - t0 > params.time_limit_s
+
+    def extend(tree: _Tree, target: np.ndarray, max_steps: int) -> tuple[int, bool]:
+        """Step from the node nearest ``target`` toward it until blocked, reached or
+        ``max_steps`` taken; returns the last node and whether it is the target."""
+        i = tree.nearest(target)
+        for _ in range(max_steps):
+            if np.array_equal(tree.poses[i], target):
+                return i, True
+            T_new = primitives.steer(tree.poses[i], target)
+            if not edge_free(tree.poses[i], T_new) or out_of_time():
+                return i, False
+            i = tree.add(T_new, i)
+        return i, bool(np.array_equal(tree.poses[i], target))
+
+    tree_a, tree_b = _Tree(start, primitives.distance), _Tree(goal, primitives.distance)
     a_is_start = True
-    distance, steer = primitives.distance, primitives.steer
+    extend_steps = 2**31 if params.greedy_extend else 1
     for iteration in range(1, params.max_iterations + 1):
-        if clock() - t0 > params.time_limit_s:
+        if out_of_time():
             return result(PlanStatus.TIME_LIMIT, None, iteration - 1,
                           f"no path within {params.time_limit_s:g} s "
                           f"({iteration - 1} iterations)")
         target = tree_b.root if rng.random() < params.goal_bias else primitives.sample(rng)
-        i_near = tree_a.nearest(target, distance)
-        T_new = steer(tree_a.poses[i_near], target)
-        if edge_free(tree_a.poses[i_near], T_new):
-            i_new = tree_a.add(T_new, i_near)
-            j = tree_b.nearest(T_new, distance)
-            while True:
-                T_b = steer(tree_b.poses[j], T_new)
-                if not edge_free(tree_b.poses[j], T_b):
-                    break
-                j = tree_b.add(T_b, j)
-                if np.array_equal(T_b, T_new):
-                    half_a = tree_a.branch(i_new)
-                    half_b = tree_b.branch(j)[::-1][1:]
-                    path = np.concatenate([half_a, half_b])
-                    if not a_is_start:
-                        path = path[::-1]
-                    return result(PlanStatus.SUCCESS, path, iteration,
-                                  f"connected after {iteration} iterations with "
-                                  f"{tree_a.size + tree_b.size} nodes")
-                if clock() - t0 > params.time_limit_s:
-                    break
+        i, _ = extend(tree_a, target, extend_steps)
+        # Connect the other tree toward where this one got to (its nearest node to the sample
+        # when the first step was blocked, as in motion-planners' rrt_connect).
+        j, reached = extend(tree_b, tree_a.poses[i], 2**31)
+        if reached:
+            path = drop_repeated_poses(np.concatenate([tree_a.branch(i),
+                                                       tree_b.branch(j)[::-1]]))
+            if not a_is_start:
+                path = path[::-1]
+            return result(PlanStatus.SUCCESS, path, iteration,
+                          f"connected after {iteration} iterations with "
+                          f"{tree_a.size + tree_b.size} nodes")
         tree_a, tree_b = tree_b, tree_a
         a_is_start = not a_is_start
     return result(PlanStatus.ITERATION_LIMIT, None, params.max_iterations,
@@ -433,7 +623,7 @@ def pose_at_length(path: np.ndarray, radius_m: float, length_m: np.ndarray
     poses = np.empty((len(length_m), 4, 4))
     for k, (i, a) in enumerate(zip(index, length_m, strict=True)):
         u = (a - cum[i]) / seg[i] if seg[i] > 0 else 0.0
-        poses[k] = se3.interpolate_poses(path[i], path[i + 1], min(max(u, 0.0), 1.0))[0]
+        poses[k] = interpolate(path[i], path[i + 1], min(max(u, 0.0), 1.0))[0]
     return poses, index
 
 

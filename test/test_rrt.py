@@ -209,11 +209,12 @@ def test_edge_discretisation_bounds_every_body_points_motion(seed):
     p[:50] *= radius / np.linalg.norm(p[:50], axis=1)[:, None]
     # Fine intermediate configurations: each body point stays within δ/2 of its position at the
     # nearer neighbouring check, so consecutive checks are at most δ apart.
-    fine = se3.interpolate_poses(T_a, T_b, np.linspace(0, 1, 40 * n + 1))
+    sub = 16  # fine samples per check interval
+    fine = se3.interpolate_poses(T_a, T_b, np.linspace(0, 1, sub * n + 1))
     x = np.einsum("kij,pj->kpi", fine[:, :3, :3], p) + fine[:, None, :3, 3]
-    at_checks = x[::40]
+    at_checks = x[::sub]
     assert np.linalg.norm(np.diff(at_checks, axis=0), axis=2).max() <= delta * (1 + 1e-9)
-    step_of = np.minimum(np.arange(len(fine)) // 40, n - 1)
+    step_of = np.minimum(np.arange(len(fine)) // sub, n - 1)
     to_left = np.linalg.norm(x - at_checks[step_of], axis=2)
     to_right = np.linalg.norm(x - at_checks[step_of + 1], axis=2)
     assert np.minimum(to_left, to_right).max() <= delta / 2 * (1 + 1e-9)
@@ -285,3 +286,27 @@ def test_pose_at_length_walks_the_path_by_arc_length():
     assert where[0] == 1
     first = rrt.motion_bound(path[1], mid[0], 0.2)
     np.testing.assert_allclose(first, u * seg[1], rtol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_jitted_fast_paths_match_se3(seed):
+    rng = np.random.default_rng(seed)
+    R = se3.quaternion_to_matrix(rng.normal(size=(200, 4)))
+    # Include the awkward ones: identity, half turns about each axis, near-half turns.
+    R = np.concatenate([R, np.eye(3)[None], np.stack([se3.rot_x(np.pi), se3.rot_y(np.pi),
+                                                      se3.rot_z(np.pi), se3.rot_x(np.pi - 1e-7)])])
+    np.testing.assert_allclose(rrt.quaternions(R), se3.matrix_to_quaternion(R), atol=1e-12)
+    T = se3.make_transform(R, rng.normal(size=(len(R), 3)))
+    s = np.r_[0.0, rng.random(7), 1.0]
+    for a, b in zip(T[:-1:7], T[1::7], strict=False):
+        # Also a tiny turn, where slerp switches to normalised lerp.
+        tiny = a @ se3.make_transform(se3.rot_z(rng.uniform(0, 0.05)), rng.normal(size=3))
+        for other in (b, tiny):
+            np.testing.assert_allclose(rrt.interpolate(a, other, s),
+                                       se3.interpolate_poses(a, other, s), atol=1e-12)
+    np.testing.assert_allclose(rrt.kuffner_distance(0.7)(T[0], T), se3.se3_distance(T[0], T, 0.7),
+                               atol=1e-12)
+    dR = np.swapaxes(T[:-1, :3, :3], 1, 2) @ T[1:, :3, :3]
+    reference = (np.linalg.norm(T[1:, :3, 3] - T[:-1, :3, 3], axis=1)
+                 + 0.3 * se3.rotation_angle(dR))
+    np.testing.assert_allclose(rrt.motion_bound(T[:-1], T[1:], 0.3), reference, atol=1e-9)

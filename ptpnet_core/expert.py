@@ -1,0 +1,499 @@
+"""The RRT expert (paper, Methods, "RRT Trajectory Generation"): a 9-waypoint hooking trajectory
+of the hook frame E in the shoe frame S, from a fixed start near the shoe to the annotated goal
+inside it, then a lift.
+
+Pipeline. The start pose is fixed relative to the shoe (``start_height_m`` above the table,
+``start_behind_heel_m`` behind the heel, finger along +x, shaft vertical). The goal pose comes
+from the shoe's annotation and the hook (``goal_pose``: E's origin, the catch point, at
+``goal.position``, x along ``goal.finger_direction``, z as close to up as is orthogonal to x).
+A bidirectional RRT (``rrt.rrt_connect``: Kuffner's SE(3) sampling and metric, 10 % goal bias)
+plans a free path between them against the shoe's signed-distance grid and the table, shortcut
+smoothing (100 iterations) straightens it, and greedy vertex pruning drops the vertices that a
+free straight edge makes unnecessary.
+
+Waypoints: how the paper's "one lift waypoint 20 cm above the goal" and "9 evenly spaced
+waypoints from the smoothed trajectory" are read here. The executed trajectory is the piecewise
+interpolation between consecutive waypoints (translation linear, rotation slerp, exactly
+``se3.interpolate_poses``), so the waypoints must be chosen such that *that* motion is free and
+reaches the goal, not merely the smoothed path:
+
+- waypoint 9 is the lift: the goal pose raised by ``lift_height_m`` in z of S;
+- waypoint 8 is the goal pose itself;
+- waypoints 1..8 lie on the smoothed approach path, 1 = start, 8 = goal, *every vertex of the
+  smoothed path among them* (so interpolating between them traces the smoothed path exactly, a
+  sub-edge of an interpolated edge being the same motion), and the remaining ones inserted along
+  its edges as evenly by arc length as the vertices allow (each extra point goes to the edge
+  whose pieces are currently longest). A smoothed path with more than 8 vertices after pruning
+  is simplified further (more rounds of shortcuts and pruning); one that still has more cannot
+  be represented and is reported as ``too_many_vertices``.
+- The final trajectory is verified edge by edge: the approach (waypoints 1..8) against the shoe
+  and table, sampled so that no hook point moves more than the edge resolution between samples,
+  none of which may penetrate deeper than ``penetration_tolerance_m``; the lift edge against the
+  table only, since touching the shoe there is the pick.
+
+Clearance guarantee. A pose is free when its clearance (``collision.HookCollisionChecker``) is at
+least ``clearance_margin_m`` (m). Edges are checked at poses between which no hook point moves
+more than δ = 2·(m + τ)/L, τ = ``penetration_tolerance_m`` and L the Lipschitz constant of the
+shoe grid's trilinear interpolation (``sdf.SignedDistanceGrid.lipschitz``, ≈ 1.9); by the
+argument in ``rrt`` every planned edge then has clearance ≥ m − L·δ/2 = −τ all along it.
+
+Arc length is the motion bound ``|Δt| + r·Δθ`` with r the hook's largest radius (``rrt``).
+
+Collision geometry. A ``HookCollisionChecker`` over the shoe's ``SignedDistanceGrid``; building
+the grid takes seconds, so grids are cached on disk (``sdf_cache_dir()``) under a hash of the
+mesh and grid settings. ``plan_time_s`` counts planning only (RRT, smoothing, waypoints,
+verification), not building or loading the grid.
+
+Rotation sampling. ``rotation_sampling: uniform`` is the paper's (Kuffner's uniform SO(3)).
+``near_goal`` draws rotations uniformly (Haar measure) from the ball of ``max_rotation_deg``
+around the goal rotation, an option for when uniform sampling wastes the budget on poses that
+can never enter a shoe opening.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ptpnet_core import rrt, se3
+from ptpnet_core.errors import ConfigError, GeometryError, ShoeFormatError
+from ptpnet_core.paths import config_dir
+from ptpnet_core.shoe import Shoe
+
+ROTATION_SAMPLINGS = ("uniform", "near_goal")
+# Air around the shoe in its grid: more than the hook needs to see its clearance near the shoe.
+_SDF_PADDING_M = 0.05
+# Extra shortcut + pruning rounds for a smoothed path with more vertices than waypoints.
+_EXTRA_SIMPLIFY_ROUNDS = 5
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Everything the expert planner needs besides the shoe (defaults in
+    ``config/planner.yaml``). Metres, radians (except ``max_rotation_deg``), seconds, frame S.
+
+    :raises ConfigError: on a value out of range, naming the field.
+    """
+
+    start_height_m: float = 0.25
+    start_behind_heel_m: float = 0.15
+    sampling_margin_m: float = 0.05
+    rotation_sampling: str = "uniform"
+    max_rotation_deg: float = 45.0
+    rotation_weight_m: float = 0.5
+    step_m: float = 0.05
+    goal_bias: float = 0.1
+    greedy_extend: bool = True
+    clearance_margin_m: float = 0.002
+    penetration_tolerance_m: float = 0.001
+    max_iterations: int = 20000
+    time_limit_s: float = 2.0
+    shortcut_iterations: int = 100
+    lift_height_m: float = 0.20
+    n_waypoints: int = 9
+    sdf_voxel_m: float = 0.002
+    table_z_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        positive = ("start_height_m", "start_behind_heel_m", "rotation_weight_m", "step_m",
+                    "penetration_tolerance_m", "time_limit_s", "lift_height_m", "sdf_voxel_m")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"planner.{name} must be a positive number, got {value!r}")
+        for name in ("sampling_margin_m", "clearance_margin_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"planner.{name} must be a number >= 0, got {value!r}")
+        if not isinstance(self.table_z_m, (int, float)) or not math.isfinite(self.table_z_m):
+            raise ConfigError(f"planner.table_z_m must be a finite number, got "
+                              f"{self.table_z_m!r}")
+        if not isinstance(self.greedy_extend, bool):
+            raise ConfigError(f"planner.greedy_extend must be true or false, got "
+                              f"{self.greedy_extend!r}")
+        if self.rotation_sampling not in ROTATION_SAMPLINGS:
+            raise ConfigError(f"planner.rotation_sampling must be one of "
+                              f"{', '.join(ROTATION_SAMPLINGS)}, got {self.rotation_sampling!r}")
+        if not 0 < self.max_rotation_deg <= 180:
+            raise ConfigError(f"planner.max_rotation_deg must lie in (0, 180], got "
+                              f"{self.max_rotation_deg!r}")
+        if not 0 <= self.goal_bias < 1:
+            raise ConfigError(f"planner.goal_bias must lie in [0, 1), got {self.goal_bias!r}")
+        for name, low in (("max_iterations", 1), ("shortcut_iterations", 0), ("n_waypoints", 3)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(f"planner.{name} must be an integer >= {low}, got {value!r}")
+
+    def edge_resolution_m(self, lipschitz: float) -> float:
+        """δ = 2·(margin + tolerance)/L: the edge resolution at which checks with clearance ≥
+        the margin guarantee clearance ≥ −tolerance all along the approach, for a clearance
+        function with Lipschitz constant L (``rrt``)."""
+        return rrt.resolution_for(self.clearance_margin_m, self.penetration_tolerance_m,
+                                  lipschitz)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ExpertConfig:
+        """A config from a mapping of field names; unknown names are an error.
+
+        :raises ConfigError: on an unknown field or a bad value.
+        """
+        if not isinstance(data, dict):
+            raise ConfigError(f"planner config must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown planner config field(s) {', '.join(unknown)}; known: "
+                              f"{', '.join(sorted(known))}")
+        return cls(**data)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def load_expert_config(path: str | Path | None = None) -> ExpertConfig:
+    """Read ``config/planner.yaml`` (or ``path``).
+
+    :raises ConfigError: if the file is missing, not YAML, or holds a bad value.
+    """
+    path = Path(path) if path is not None else config_dir() / "planner.yaml"
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read planner config {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"planner config {path} is not valid YAML: {exc}") from exc
+    return ExpertConfig.from_dict(data or {})
+
+
+# ---------------------------------------------------------------------------------------------
+# Poses
+
+
+def goal_pose(shoe: Shoe) -> np.ndarray:
+    """T_S_E (4, 4) at the goal: origin (the catch point) at ``goal.position``, x along
+    ``goal.finger_direction``, z the world up made orthogonal to x, y = z × x.
+
+    :raises ShoeFormatError: if the finger direction is within 1° of vertical (no z is defined).
+    """
+    x = shoe.goal.finger_direction
+    up = np.array([0.0, 0.0, 1.0])
+    z = up - np.dot(up, x) * x
+    if np.linalg.norm(z) < math.sin(math.radians(1.0)):
+        raise ShoeFormatError(f"shoe {shoe.name}: goal.finger_direction {x.tolist()} is "
+                              "vertical; the planner needs a finger direction with a horizontal "
+                              "component")
+    z /= np.linalg.norm(z)
+    return se3.make_transform(np.stack([x, np.cross(z, x), z], axis=1), shoe.goal.position)
+
+
+def start_pose(shoe: Shoe, config: ExpertConfig) -> np.ndarray:
+    """T_S_E (4, 4) of the fixed start: ``start_behind_heel_m`` behind the heel (the mesh's
+    smallest x), at the goal's y, ``start_height_m`` above the table; finger along +x, shaft up."""
+    lo, _ = shoe.mesh.bounds()
+    t = [lo[0] - config.start_behind_heel_m, shoe.goal.position[1],
+         config.table_z_m + config.start_height_m]
+    return se3.make_transform(np.eye(3), t)
+
+
+def sampling_box(shoe: Shoe, config: ExpertConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` (3,) corners of the box translations are sampled in: the shoe's bounds
+    and the start, grown by ``sampling_margin_m``, cut at the table below."""
+    lo, hi = shoe.mesh.bounds()
+    start = start_pose(shoe, config)[:3, 3]
+    low = np.minimum(lo, start) - config.sampling_margin_m
+    high = np.maximum(hi, start) + config.sampling_margin_m
+    low[2] = config.table_z_m
+    return low, high
+
+
+def near_rotation_sampler(R_centre: np.ndarray, max_angle_rad: float):
+    """``sample(rng) -> (3, 3)``: rotations uniform (Haar) in the ball of ``max_angle_rad``
+    around ``R_centre``, as ``R_centre · exp(θ·axis)`` with the axis uniform on the sphere and θ
+    drawn by rejection from the Haar density ∝ 1 − cos θ on [0, max_angle_rad]."""
+    ceiling = 1 - math.cos(max_angle_rad)
+
+    def sample(rng: np.random.Generator) -> np.ndarray:
+        while True:
+            theta = rng.random() * max_angle_rad
+            if rng.random() * ceiling <= 1 - math.cos(theta):
+                break
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        q = np.r_[math.cos(theta / 2), math.sin(theta / 2) * axis]
+        return R_centre @ se3.quaternion_to_matrix(q)
+
+    return sample
+
+
+# ---------------------------------------------------------------------------------------------
+# Collision geometry
+
+
+def sdf_cache_dir() -> Path:
+    """Where signed-distance grids are cached: ``$PTPNET_CACHE_DIR/sdf``, else
+    ``~/.cache/ptpnet/sdf``."""
+    root = os.environ.get("PTPNET_CACHE_DIR")
+    base = Path(root) if root else Path.home() / ".cache" / "ptpnet"
+    return base / "sdf"
+
+
+def shoe_sdf(shoe: Shoe, voxel_m: float, cache_dir: Path | None = None):
+    """The shoe's ``SignedDistanceGrid`` at ``voxel_m``, loaded from the cache when a grid of the
+    same mesh and settings was built before (``sdf.grid_cache_key``), else built and saved there.
+
+    :param cache_dir: cache folder (default ``sdf_cache_dir()``).
+    """
+    from ptpnet_core.errors import MeshFormatError
+    from ptpnet_core.sdf import SignedDistanceGrid, grid_cache_key
+
+    key = grid_cache_key(shoe.mesh, voxel_m, _SDF_PADDING_M)
+    cache_dir = sdf_cache_dir() if cache_dir is None else Path(cache_dir)
+    path = cache_dir / f"{key[:40]}.npz"
+    if path.is_file():
+        try:
+            grid = SignedDistanceGrid.load(path)
+            if grid.key == key:
+                return grid
+        except MeshFormatError:
+            pass  # a truncated or stale cache entry: rebuild it
+    grid = SignedDistanceGrid.from_mesh(shoe.mesh, voxel_m=voxel_m, padding_m=_SDF_PADDING_M)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
+    grid.save(partial)
+    os.replace(partial, path)  # atomic, so a concurrent reader never sees half a file
+    return grid
+
+
+@dataclass(frozen=True, eq=False)
+class ShoeChecker:
+    """The collision model of one shoe for the expert: a ``HookCollisionChecker`` (hook against
+    the shoe's grid and the table, in S) and a Lipschitz constant of its clearance (the grid's,
+    computed once because it scans the whole grid).
+
+    :param collision: the ``collision.HookCollisionChecker``.
+    :param lipschitz: L ≥ 1 of the clearance in the hook points' positions.
+    """
+
+    collision: object
+    lipschitz: float
+
+    @property
+    def hook(self):
+        return self.collision.hook
+
+    def clearance(self, T_S_E: np.ndarray) -> np.ndarray:
+        """(M,) clearance in metres of (M, 4, 4) hook poses (negative = penetration)."""
+        return self.collision.clearance(T_S_E)
+
+
+def make_checker(shoe: Shoe, config: ExpertConfig, hook=None,
+                 cache_dir: Path | None = None) -> ShoeChecker:
+    """The ``ShoeChecker`` of ``shoe`` on the table at ``config.table_z_m``; its grid comes from
+    the cache when it can (``shoe_sdf``).
+
+    :param hook: the hook (default ``load_hook()``).
+    """
+    from ptpnet_core.collision import HookCollisionChecker
+    from ptpnet_core.hook import load_hook
+
+    hook = load_hook() if hook is None else hook
+    grid = shoe_sdf(shoe, config.sdf_voxel_m, cache_dir)
+    return ShoeChecker(HookCollisionChecker(hook, grid, table_z=config.table_z_m),
+                       max(1.0, float(grid.lipschitz())))
+
+
+def _table_clearance(hook, table_z_m: float):
+    """``clearance(T (M,4,4)) -> (M,)`` of the hook's spheres above the table plane only."""
+    centres, radius = hook.collision_spheres()
+    centres = np.asarray(centres, dtype=np.float64)
+
+    def clearance(T: np.ndarray) -> np.ndarray:
+        z = T[:, 2, :3] @ centres.T + T[:, 2, 3:4]
+        return z.min(axis=1) - radius - table_z_m
+
+    return clearance
+
+
+# ---------------------------------------------------------------------------------------------
+# Waypoints
+
+
+def spread_waypoints(path: np.ndarray, n: int, radius_m: float) -> np.ndarray:
+    """(n, 4, 4) waypoints on a (K, 4, 4) path with K ≤ n: every vertex kept, the n − K others
+    inserted on its edges as evenly by arc length (motion bound) as the vertices allow.
+
+    :raises GeometryError: if the path has more than ``n`` vertices.
+    """
+    path = np.asarray(path, dtype=np.float64)
+    if len(path) > n:
+        raise GeometryError(f"a path of {len(path)} vertices cannot be kept in {n} waypoints")
+    lengths = rrt.segment_lengths(path, radius_m)
+    extra = np.zeros(len(lengths), dtype=np.int64)
+    for _ in range(n - len(path)):
+        # Each extra point goes where the pieces are longest (ties: the earliest edge).
+        extra[int(np.argmax(lengths / (extra + 1)))] += 1
+    pieces = [path[:1]]
+    for a, b, m in zip(path[:-1], path[1:], extra, strict=True):
+        pieces.append(rrt.interpolate(a, b, np.arange(1, m + 2) / (m + 1)))
+        pieces[-1][-1] = b  # the vertex itself, exactly
+    return np.concatenate(pieces)
+
+
+# ---------------------------------------------------------------------------------------------
+# The expert
+
+
+class ExpertStatus:
+    """Status names of an ``ExpertPlan``: the RRT's (``rrt.PlanStatus`` values) plus two of the
+    waypoint stage."""
+
+    SUCCESS = rrt.PlanStatus.SUCCESS.value
+    TOO_MANY_VERTICES = "too_many_vertices"
+    TRAJECTORY_IN_COLLISION = "trajectory_in_collision"
+
+
+@dataclass(frozen=True, eq=False)
+class ExpertPlan:
+    """A hooking trajectory for one shoe.
+
+    :param shoe: the shoe's name.
+    :param seed: the seed of the planner's random generator.
+    :param status: ``success`` or why not (an ``rrt.PlanStatus`` value, ``too_many_vertices`` or
+        ``trajectory_in_collision``).
+    :param reason: one human-readable line.
+    :param waypoints_S: (N, 4, 4) poses T_S_E (N = ``n_waypoints``; (0, 4, 4) on failure).
+    :param dense_path_S: (D, 4, 4) the executed trajectory, lift included, sampled so that no hook
+        point moves more than the edge resolution between samples ((0, 4, 4) on failure).
+    :param rrt_path_S: (K, 4, 4) the raw RRT path, before smoothing ((0, 4, 4) if none).
+    :param plan_time_s: seconds of planning (RRT, smoothing, waypoints, verification).
+    :param collision_checks: hook poses checked in all of that.
+    :param iterations: RRT iterations.
+    """
+
+    shoe: str
+    seed: int
+    status: str
+    reason: str
+    waypoints_S: np.ndarray  # noqa: N815 (frame suffix, as in T_S_E)
+    dense_path_S: np.ndarray  # noqa: N815 (frame suffix, as in T_S_E)
+    rrt_path_S: np.ndarray  # noqa: N815 (frame suffix, as in T_S_E)
+    plan_time_s: float
+    collision_checks: int
+    iterations: int
+
+    @property
+    def success(self) -> bool:
+        return self.status == ExpertStatus.SUCCESS
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict; ``waypoints`` is N lists of 12 numbers
+        ``[x, y, z, r11, …, r33]`` in S (DESIGN.md's waypoint convention)."""
+        return {
+            "shoe": self.shoe,
+            "seed": self.seed,
+            "status": self.status,
+            "reason": self.reason,
+            "plan_time_s": self.plan_time_s,
+            "collision_checks": self.collision_checks,
+            "iterations": self.iterations,
+            "frame": "S",
+            "waypoints": se3.matrices_to_waypoints(self.waypoints_S).tolist(),
+        }
+
+
+def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
+                checker: ShoeChecker | None = None) -> ExpertPlan:
+    """Plan the expert trajectory for ``shoe`` (see the module docstring).
+
+    :param seed: seeds the planner's only random generator: the same seed gives the same plan.
+    :param checker: the shoe's ``ShoeChecker`` (default ``make_checker``, whose grid is cached
+        on disk); pass one to plan many seeds on one shoe.
+    :returns: an ``ExpertPlan``; failures are statuses, not exceptions.
+    :raises ShoeFormatError: if the shoe's goal cannot define a pose.
+    """
+    if checker is None:
+        checker = make_checker(shoe, config)
+    hook = checker.hook
+    t0 = time.perf_counter()
+    radius = float(hook.max_radius_m())
+    resolution = config.edge_resolution_m(checker.lipschitz)
+    edges = rrt.DiscretisedEdgeChecker(checker.clearance, radius, resolution,
+                                       config.clearance_margin_m, checker.lipschitz)
+    T_start = start_pose(shoe, config)
+    T_goal = goal_pose(shoe)
+    rotations = (None if config.rotation_sampling == "uniform"
+                 else near_rotation_sampler(T_goal[:3, :3], math.radians(config.max_rotation_deg)))
+    primitives = rrt.RrtPrimitives(
+        sample=rrt.box_pose_sampler(*sampling_box(shoe, config), rotations),
+        distance=rrt.kuffner_distance(config.rotation_weight_m),
+        steer=rrt.make_steer(config.step_m, radius),
+        edge_free=edges.edge_free,
+        pose_free=edges.pose_free,
+        checks=edges.count,
+    )
+    rng = np.random.default_rng(seed)
+    params = rrt.RrtParams(config.max_iterations, config.time_limit_s, config.goal_bias,
+                           config.greedy_extend)
+    result = rrt.rrt_connect(T_start, T_goal, primitives, params, rng)
+    empty = np.empty((0, 4, 4))
+
+    def plan(status: str, reason: str, waypoints=empty, dense=empty) -> ExpertPlan:
+        return ExpertPlan(shoe.name, seed, status, reason, waypoints, dense, result.path,
+                          time.perf_counter() - t0, edges.checks, result.iterations)
+
+    if not result.success:
+        return plan(result.status.value, result.message)
+    smoothed = rrt.shortcut_path(result.path, edges.edge_free, rng, config.shortcut_iterations,
+                                 radius)
+    smoothed = rrt.prune_vertices(smoothed, edges.edge_free)
+    n_approach = config.n_waypoints - 1
+    for _ in range(_EXTRA_SIMPLIFY_ROUNDS):
+        if len(smoothed) <= n_approach:
+            break
+        # Too many vertices to keep them all as waypoints: simplify further.
+        smoothed = rrt.prune_vertices(
+            rrt.shortcut_path(smoothed, edges.edge_free, rng, config.shortcut_iterations,
+                              radius), edges.edge_free)
+    if len(smoothed) > n_approach:
+        return plan(ExpertStatus.TOO_MANY_VERTICES,
+                    f"the smoothed path keeps {len(smoothed)} vertices, more than the "
+                    f"{n_approach} approach waypoints")
+    approach = spread_waypoints(smoothed, n_approach, radius)
+    lift = approach[-1].copy()
+    lift[2, 3] += config.lift_height_m
+    waypoints = np.concatenate([approach, lift[None]])
+
+    # Verify what will be executed. The approach traces the smoothed path, every edge of which
+    # was checked, so its clearance is at least −tolerance everywhere; sampled at the same
+    # resolution, no sample may fall below that.
+    dense_approach = _dense(approach, radius, resolution)
+    worst = float(edges.clearances(dense_approach).min())
+    if worst < -config.penetration_tolerance_m:
+        return plan(ExpertStatus.TRAJECTORY_IN_COLLISION,
+                    f"the interpolated approach penetrates the shoe or table by {-worst:.4f} m, "
+                    f"more than the tolerance {config.penetration_tolerance_m} m")
+    dense_lift = rrt.discretise_edge(approach[-1], lift, radius, resolution)
+    table_clear = float(_table_clearance(hook, config.table_z_m)(dense_lift).min())
+    edges.checks += len(dense_lift)
+    if table_clear < config.clearance_margin_m:
+        return plan(ExpertStatus.TRAJECTORY_IN_COLLISION,
+                    f"the lift comes within {table_clear:.4f} m of the table")
+    dense = np.concatenate([dense_approach, dense_lift[1:]])
+    return plan(ExpertStatus.SUCCESS,
+                f"{result.message}; smoothed to {len(smoothed)} vertices, minimum sampled "
+                f"approach clearance {worst:.4f} m", waypoints, dense)
+
+
+def _dense(path: np.ndarray, radius_m: float, resolution_m: float) -> np.ndarray:
+    """(D, 4, 4) the piecewise-interpolated path sampled at the edge resolution, vertices once."""
+    pieces = [path[:1]]
+    for a, b in itertools.pairwise(path):
+        pieces.append(rrt.discretise_edge(a, b, radius_m, resolution_m)[1:])
+    return np.concatenate(pieces)

@@ -1,0 +1,205 @@
+"""The RRT expert on generated shoes of every family and on a real scan: the 9-waypoint contract
+(start, goal, lift), proper rotations and a collision-free executed trajectory; plus the config,
+goal pose, waypoint spreading and rotation sampling on their own."""
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from ptpnet_core import expert, rrt, se3
+from ptpnet_core.catalog import GENERATED_FAMILIES, resolve_shoe, scan_names
+from ptpnet_core.errors import ConfigError, GeometryError, ShoeFormatError
+from ptpnet_core.shoe import ShoeGoal
+
+SHOES = [f"{family}_000" for family in GENERATED_FAMILIES] + scan_names()[:1]
+
+
+@pytest.fixture(scope="module")
+def config():
+    return expert.load_expert_config()
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("sdf_cache")
+
+
+@pytest.fixture(scope="module")
+def shoes_and_checkers(config, cache_dir):
+    built = {}
+
+    def get(name):
+        if name not in built:
+            shoe = resolve_shoe(name)
+            built[name] = (shoe, expert.make_checker(shoe, config, cache_dir=cache_dir))
+        return built[name]
+
+    return get
+
+
+def test_a_real_scan_is_among_the_test_shoes():
+    assert len(SHOES) == len(GENERATED_FAMILIES) + 1, "no real scan found under shared/shoes"
+
+
+@pytest.mark.parametrize("name", SHOES)
+def test_expert_plans_a_free_hooking_trajectory(name, config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers(name)
+    plan = expert.plan_expert(shoe, config, seed=0, checker=checker)
+    assert plan.status == "success", plan.reason
+    W = plan.waypoints_S
+    assert W.shape == (9, 4, 4)
+    assert se3.is_rotation(W[:, :3, :3], tol=1e-9).all()
+    np.testing.assert_allclose(W[0], expert.start_pose(shoe, config), atol=1e-12)
+    T_goal = expert.goal_pose(shoe)
+    np.testing.assert_allclose(W[7], T_goal, atol=1e-12)
+    np.testing.assert_allclose(W[8, :3, :3], T_goal[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(W[8, :3, 3], T_goal[:3, 3] + [0, 0, 0.20], atol=1e-12)
+    # The catch point sits at the annotated goal with the finger along the annotation.
+    np.testing.assert_allclose(W[7, :3, 3], shoe.goal.position, atol=1e-12)
+    np.testing.assert_allclose(W[7, :3, 0], shoe.goal.finger_direction, atol=1e-12)
+    # The executed trajectory, re-interpolated here with se3 (not the planner's samples), finely
+    # (no hook point moves more than 1 mm between samples): free before the lift...
+    approach = checker.collision.path_poses(W[:8], step_m=0.001)
+    assert checker.clearance(approach).min() >= -config.penetration_tolerance_m
+    # ... and the lift stays off the table (it may touch the shoe: that is the pick).
+    lift = se3.interpolate_poses(W[7], W[8], np.linspace(0, 1, 50))
+    centres, radius = checker.hook.collision_spheres()
+    lowest = (np.einsum("kij,sj->ksi", lift[:, :3, :3], centres) + lift[:, None, :3, 3])[..., 2]
+    assert lowest.min() - radius >= config.table_z_m
+    # The dense path the planner reports is that trajectory, start to lift.
+    np.testing.assert_allclose(plan.dense_path_S[0], W[0], atol=1e-12)
+    np.testing.assert_allclose(plan.dense_path_S[-1], W[8], atol=1e-12)
+    out = plan.to_json()
+    assert out["status"] == "success" and len(out["waypoints"]) == 9
+    assert all(len(w) == 12 for w in out["waypoints"])
+    np.testing.assert_allclose(se3.waypoints_to_matrices(np.array(out["waypoints"])), W,
+                               atol=1e-9)
+    assert plan.collision_checks > 0 and plan.plan_time_s > 0
+
+
+def test_same_seed_same_plan(config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers("sneaker_000")
+    a = expert.plan_expert(shoe, config, 7, checker)
+    b = expert.plan_expert(shoe, config, 7, checker)
+    assert a.success
+    np.testing.assert_array_equal(a.waypoints_S, b.waypoints_S)
+    np.testing.assert_array_equal(a.rrt_path_S, b.rrt_path_S)
+
+
+def test_goal_inside_the_material_is_reported_not_planned(config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers("pump_000")
+    in_sole = dataclasses.replace(
+        shoe, goal=ShoeGoal(np.r_[0.0, 0.0, shoe.params["insole_z_m"] / 2], [1.0, 0, 0]))
+    plan = expert.plan_expert(in_sole, config, 0, checker)
+    assert plan.status == "goal_in_collision" and "goal" in plan.reason
+    assert plan.waypoints_S.shape == (0, 4, 4) and plan.iterations == 0
+
+
+def test_goal_pose_follows_the_finger_and_keeps_z_up():
+    rng = np.random.default_rng(0)
+    shoe = resolve_shoe("oxford_000")
+    for _ in range(30):
+        finger = rng.normal(size=3)
+        finger[2] *= 0.5
+        tilted = dataclasses.replace(shoe, goal=ShoeGoal(rng.normal(size=3) * 0.1, finger))
+        T = expert.goal_pose(tilted)
+        x, z = T[:3, 0], T[:3, 2]
+        assert se3.is_rotation(T[:3, :3], tol=1e-12)
+        np.testing.assert_allclose(x, finger / np.linalg.norm(finger), atol=1e-12)
+        assert z[2] > 0 and abs(np.dot(z, [0, 0, 1])) >= abs(np.dot(T[:3, 1], [0, 0, 1]))
+        np.testing.assert_allclose(T[:3, 3], tilted.goal.position)
+    vertical = dataclasses.replace(shoe, goal=ShoeGoal([0, 0, 0.05], [0, 0, -1.0]))
+    with pytest.raises(ShoeFormatError, match=r"finger_direction .* is vertical"):
+        expert.goal_pose(vertical)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_spread_waypoints_keeps_vertices_and_traces_the_path(seed):
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 9))
+    path = se3.make_transform(se3.quaternion_to_matrix(rng.normal(size=(k, 4))),
+                              rng.normal(scale=0.1, size=(k, 3)))
+    W = expert.spread_waypoints(path, 8, 0.2)
+    assert W.shape == (8, 4, 4)
+    # Every vertex is one of the waypoints, in order, exactly.
+    where = [int(np.flatnonzero(np.abs(W - v).max(axis=(1, 2)) == 0)[0]) for v in path]
+    assert where == sorted(where) and where[0] == 0 and where[-1] == 7
+    # Interpolating between the waypoints traces the same motion: same length, and the poses at
+    # equal arc lengths agree.
+    length = rrt.path_length(path, 0.2)
+    assert math.isclose(rrt.path_length(W, 0.2), length, rel_tol=1e-9)
+    s = np.linspace(0, length, 101)
+    np.testing.assert_allclose(rrt.pose_at_length(W, 0.2, s)[0],
+                               rrt.pose_at_length(path, 0.2, s)[0], atol=1e-7)
+    # As even as the vertices allow: splitting an edge never leaves a piece longer than an
+    # unsplit edge would need to be split for (greedy is optimal for the longest piece).
+    pieces = rrt.segment_lengths(W, 0.2)
+    seg = rrt.segment_lengths(path, 0.2)
+    best = min(max(seg / (m + 1)) for m in _allocations(len(seg), 8 - k))
+    assert pieces.max() <= best * (1 + 1e-9)
+    with pytest.raises(GeometryError, match="cannot be kept in 8 waypoints"):
+        expert.spread_waypoints(np.repeat(path[:1], 9, axis=0), 8, 0.2)
+
+
+def _allocations(n_edges, extra):
+    """Every way to give ``extra`` points to ``n_edges`` edges (as arrays of counts)."""
+    for bars in itertools.combinations(range(extra + n_edges - 1), n_edges - 1):
+        edges = np.diff(np.r_[-1, bars, extra + n_edges - 1]) - 1
+        yield edges
+
+
+def test_near_goal_rotations_are_uniform_in_the_ball():
+    rng = np.random.default_rng(3)
+    R0 = se3.quaternion_to_matrix(rng.normal(size=4))
+    limit = math.radians(40)
+    sample = expert.near_rotation_sampler(R0, limit)
+    R = np.stack([sample(rng) for _ in range(3000)])
+    assert se3.is_rotation(R, tol=1e-9).all()
+    angle = se3.rotation_angle(np.swapaxes(R0, 0, 1)[None] @ R)
+    assert angle.max() <= limit + 1e-9
+    # Haar measure restricted to the ball: P(angle <= a) = (a − sin a)/(limit − sin limit).
+    cdf = lambda a: (a - np.sin(a)) / (limit - np.sin(limit))  # noqa: E731
+    assert stats.kstest(angle, cdf).pvalue > 1e-3
+
+
+def test_config_is_validated_with_named_fields(tmp_path, config):
+    with pytest.raises(ConfigError, match=r"unknown planner config field.*stepsize"):
+        expert.ExpertConfig.from_dict({"stepsize": 0.1})
+    with pytest.raises(ConfigError, match=r"planner\.step_m must be a positive number"):
+        dataclasses.replace(config, step_m=0.0)
+    with pytest.raises(ConfigError, match=r"planner\.rotation_sampling must be one of"):
+        dataclasses.replace(config, rotation_sampling="gaussian")
+    with pytest.raises(ConfigError, match=r"planner\.n_waypoints must be an integer >= 3"):
+        dataclasses.replace(config, n_waypoints=2)
+    with pytest.raises(ConfigError, match=r"planner\.goal_bias must lie in"):
+        dataclasses.replace(config, goal_bias=1.5)
+    path = tmp_path / "planner.yaml"
+    path.write_text("step_m: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        expert.load_expert_config(path)
+    path.write_text("step_m: 0.03\ntime_limit_s: 1.5\n")
+    loaded = expert.load_expert_config(path)
+    assert loaded.step_m == 0.03 and loaded.time_limit_s == 1.5 and loaded.n_waypoints == 9
+    # The shipped file holds exactly the dataclass's fields.
+    assert expert.load_expert_config().to_dict().keys() == config.to_dict().keys()
+    # The guarantee: margin − L·δ/2 = −tolerance for the resolution the config derives.
+    delta = config.edge_resolution_m(1.9)
+    assert math.isclose(config.clearance_margin_m - 1.9 * delta / 2,
+                        -config.penetration_tolerance_m)
+
+
+def test_sdf_is_cached_and_reused(config, tmp_path):
+    shoe = resolve_shoe("loafer_001")
+    first = expert.shoe_sdf(shoe, config.sdf_voxel_m, tmp_path)
+    files = list(tmp_path.glob("*.npz"))
+    assert len(files) == 1
+    again = expert.shoe_sdf(shoe, config.sdf_voxel_m, tmp_path)
+    np.testing.assert_array_equal(first.values, again.values)
+    assert again.key == first.key
+    files[0].write_bytes(b"truncated")  # a broken cache entry is rebuilt, not fatal
+    rebuilt = expert.shoe_sdf(shoe, config.sdf_voxel_m, tmp_path)
+    np.testing.assert_array_equal(rebuilt.values, first.values)
