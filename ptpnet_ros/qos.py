@@ -1,0 +1,142 @@
+"""The QoS profiles of ptpnet's topics, chosen on purpose, and the two helpers every node uses to
+create its publishers and subscriptions with them (overridable by parameter, and loud when a
+peer's QoS is incompatible).
+
+How a publisher (offered QoS) and a subscription (requested QoS) match, per policy (DDS
+request-versus-offered; anything incompatible connects nothing and delivers nothing, without an
+error unless someone listens for the "incompatible QoS" event):
+
+=============  =================  ==================  ========================================
+policy         publisher offers   subscription asks   delivered?
+=============  =================  ==================  ========================================
+reliability    reliable           reliable            yes, retransmitted until received
+reliability    reliable           best effort         yes, but lost samples stay lost
+reliability    best effort        best effort         yes, lost samples stay lost
+reliability    best effort        reliable            NO: incompatible
+durability     transient local    transient local     yes, late joiners get the last `depth`
+durability     transient local    volatile            yes, only what is published after joining
+durability     volatile           volatile            yes
+durability     volatile           transient local     NO: incompatible
+=============  =================  ==================  ========================================
+
+History and depth never make endpoints incompatible; they size each side's queue.
+
+Choices:
+
+* ``CAMERA_SUBSCRIPTION`` (what ``rgbd_ingest`` asks of the camera): best effort, volatile,
+  keep last 5. Best effort is the one request that matches both realsense2_camera's reliable
+  image publishers and ``SensorDataQoS`` publishers (simulators, Isaac ROS); a reliable request
+  would silently receive nothing from the latter. We want the newest frame, not every frame, so
+  giving up retransmission costs nothing on one host. Over a lossy network, large fragmented
+  frames may be lost whole; override the reliability to ``reliable`` there (the camera is then
+  required to be reliable, as realsense2_camera is by default).
+* ``IMAGE`` (every image ptpnet publishes, and ptpnet's own subscriptions to them): reliable,
+  volatile, keep last 5: matches reliable and best-effort subscribers (RViz either way), and
+  between ptpnet's nodes no frame is lost on the way and stamps arrive in order. Depth 5 is a
+  sixth of a second at 30 Hz: enough to ride out a scheduling hiccup, never a backlog.
+* ``LATCHED`` (results a late joiner must still get: the trajectory, the robot-frame
+  trajectory, the simulated scene): reliable, transient local, keep last 1. A subscriber that
+  wants the last result on joining must also ask transient local; a volatile one still
+  matches.
+* ``DIAGNOSTICS``: what ``diagnostic_updater`` uses for ``/diagnostics`` (reliable, volatile,
+  keep last 10), so ``rqt_robot_monitor`` and the aggregator match.
+
+Each profile can be changed at launch without code: the helpers declare the standard
+``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters (history, depth,
+reliability, durability), e.g. ``--ros-args -p
+"qos_overrides./camera/camera/color/image_raw.subscription.reliability:=reliable"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import (
+    PublisherEventCallbacks,
+    QoSOfferedIncompatibleQoSInfo,
+    QoSRequestedIncompatibleQoSInfo,
+    SubscriptionEventCallbacks,
+)
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSPolicyKind,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_policy_name_from_kind,
+)
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.subscription import Subscription
+
+CAMERA_SUBSCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                                 reliability=ReliabilityPolicy.BEST_EFFORT,
+                                 durability=DurabilityPolicy.VOLATILE)
+IMAGE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+OVERRIDABLE_POLICIES = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY,
+                        QoSPolicyKind.DURABILITY)
+
+
+def describe(qos: QoSProfile) -> str:
+    """``"reliable, transient_local, keep_last 1"``: a profile in one line, for logs."""
+    history = qos.history.name.lower()
+    depth = f" {qos.depth}" if qos.history == HistoryPolicy.KEEP_LAST else ""
+    return f"{qos.reliability.name.lower()}, {qos.durability.name.lower()}, {history}{depth}"
+
+
+def _policy(kind: Any) -> str:
+    try:
+        return qos_policy_name_from_kind(kind).lower()
+    except (ValueError, TypeError, KeyError):
+        return str(kind)
+
+
+def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable,
+                        qos: QoSProfile,
+                        callback_group: CallbackGroup | None = None) -> Subscription:
+    """A subscription with ``qos`` that can be overridden by the standard ``qos_overrides``
+    parameters and that logs an error naming the policy and the fix when a publisher on the
+    topic offers an incompatible QoS (the mismatch that otherwise delivers nothing)."""
+    def incompatible(info: QoSRequestedIncompatibleQoSInfo) -> None:
+        policy = _policy(info.last_policy_kind)
+        node.get_logger().error(
+            f"subscription to {sub.topic_name} requests [{describe(sub.qos_profile)}] but a "
+            f"publisher offers an incompatible {policy} policy: nothing from it will arrive "
+            f"(incompatible {info.total_count} time(s)); match the publisher or set parameter "
+            f"qos_overrides.{sub.topic_name}.subscription.{policy}",
+            throttle_duration_sec=5.0)
+
+    sub = node.create_subscription(
+        msg_type, topic, callback, qos, callback_group=callback_group,
+        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=incompatible),
+        qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
+    return sub
+
+
+def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile,
+                     callback_group: CallbackGroup | None = None) -> Publisher:
+    """A publisher with ``qos``, overridable by ``qos_overrides`` parameters, that logs an error
+    when a subscription on the topic requests a QoS it cannot offer."""
+    def incompatible(info: QoSOfferedIncompatibleQoSInfo) -> None:
+        policy = _policy(info.last_policy_kind)
+        node.get_logger().error(
+            f"publisher on {pub.topic_name} offers [{describe(pub.qos_profile)}] but a "
+            f"subscription requests an incompatible {policy} policy: it will receive nothing "
+            f"(incompatible {info.total_count} time(s))", throttle_duration_sec=5.0)
+
+    pub = node.create_publisher(
+        msg_type, topic, qos, callback_group=callback_group,
+        event_callbacks=PublisherEventCallbacks(incompatible_qos=incompatible),
+        qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
+    return pub
