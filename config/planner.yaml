@@ -5,9 +5,11 @@
 # mesh's smallest x), at the goal's y; finger along +x, shaft vertical.
 start_height_m: 0.25
 start_behind_heel_m: 0.15
-# Translations are sampled in the box around the shoe and the start, grown by this margin and
-# cut at the table.
+# Translations are sampled in the box around the shoe and the start, grown by this margin
+# sideways, cut at the table below and reaching sampling_headroom_m above the higher of the
+# shoe's top and the start (room to pass over a tall collar).
 sampling_margin_m: 0.05
+sampling_headroom_m: 0.12
 # Rotations: "uniform" over SO(3) (Kuffner, as in the paper) or "near_goal", uniform within
 # max_rotation_deg of the goal rotation.
 rotation_sampling: uniform

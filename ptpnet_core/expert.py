@@ -24,8 +24,9 @@ reaches the goal, not merely the smoothed path:
   sub-edge of an interpolated edge being the same motion), and the remaining ones inserted along
   its edges as evenly by arc length as the vertices allow (each extra point goes to the edge
   whose pieces are currently longest). A smoothed path with more than 8 vertices after pruning
-  is simplified further (more rounds of shortcuts and pruning); one that still has more cannot
-  be represented and is reported as ``too_many_vertices``.
+  is simplified further (more rounds of shortcuts and pruning); if it still has more, the RRT
+  plans again (its generator running on) while the time budget lasts, and only then is the plan
+  reported as ``too_many_vertices``.
 - The final trajectory is verified edge by edge: the approach (waypoints 1..8) against the shoe
   and table, sampled so that no hook point moves more than the edge resolution between samples,
   none of which may penetrate deeper than ``penetration_tolerance_m``; the lift edge against the
@@ -85,6 +86,7 @@ class ExpertConfig:
     start_height_m: float = 0.25
     start_behind_heel_m: float = 0.15
     sampling_margin_m: float = 0.05
+    sampling_headroom_m: float = 0.12
     rotation_sampling: str = "uniform"
     max_rotation_deg: float = 45.0
     rotation_weight_m: float = 0.5
@@ -108,7 +110,7 @@ class ExpertConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"planner.{name} must be a positive number, got {value!r}")
-        for name in ("sampling_margin_m", "clearance_margin_m"):
+        for name in ("sampling_margin_m", "sampling_headroom_m", "clearance_margin_m"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"planner.{name} must be a number >= 0, got {value!r}")
@@ -204,12 +206,15 @@ def start_pose(shoe: Shoe, config: ExpertConfig) -> np.ndarray:
 
 def sampling_box(shoe: Shoe, config: ExpertConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` (3,) corners of the box translations are sampled in: the shoe's bounds
-    and the start, grown by ``sampling_margin_m``, cut at the table below."""
+    and the start, grown by ``sampling_margin_m`` sideways, cut at the table below and reaching
+    ``sampling_headroom_m`` above the higher of the shoe's top and the start (room for the hook,
+    finger first, to pass over a tall collar)."""
     lo, hi = shoe.mesh.bounds()
     start = start_pose(shoe, config)[:3, 3]
     low = np.minimum(lo, start) - config.sampling_margin_m
     high = np.maximum(hi, start) + config.sampling_margin_m
     low[2] = config.table_z_m
+    high[2] = max(hi[2], start[2]) + config.sampling_headroom_m
     return low, high
 
 
@@ -439,32 +444,42 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
         checks=edges.count,
     )
     rng = np.random.default_rng(seed)
-    params = rrt.RrtParams(config.max_iterations, config.time_limit_s, config.goal_bias,
-                           config.greedy_extend)
-    result = rrt.rrt_connect(T_start, T_goal, primitives, params, rng)
     empty = np.empty((0, 4, 4))
+    n_approach = config.n_waypoints - 1
+    iterations = 0
+    rrt_path = empty
 
     def plan(status: str, reason: str, waypoints=empty, dense=empty) -> ExpertPlan:
-        return ExpertPlan(shoe.name, seed, status, reason, waypoints, dense, result.path,
-                          time.perf_counter() - t0, edges.checks, result.iterations)
+        return ExpertPlan(shoe.name, seed, status, reason, waypoints, dense, rrt_path,
+                          time.perf_counter() - t0, edges.checks, iterations)
 
-    if not result.success:
-        return plan(result.status.value, result.message)
-    smoothed = rrt.shortcut_path(result.path, edges.edge_free, rng, config.shortcut_iterations,
-                                 radius)
-    smoothed = rrt.prune_vertices(smoothed, edges.edge_free)
-    n_approach = config.n_waypoints - 1
-    for _ in range(_EXTRA_SIMPLIFY_ROUNDS):
+    # A path whose smoothing keeps more vertices than there are approach waypoints is replanned
+    # (the generator runs on) for as long as the time budget lasts.
+    while True:
+        remaining = config.time_limit_s - (time.perf_counter() - t0)
+        if remaining <= 0:
+            return plan(ExpertStatus.TOO_MANY_VERTICES,
+                        f"every path found within {config.time_limit_s:g} s kept more than "
+                        f"{n_approach} vertices after smoothing")
+        params = rrt.RrtParams(max(1, config.max_iterations - iterations), remaining,
+                               config.goal_bias, config.greedy_extend)
+        result = rrt.rrt_connect(T_start, T_goal, primitives, params, rng)
+        iterations += result.iterations
+        rrt_path = result.path
+        if not result.success:
+            return plan(result.status.value, result.message)
+        smoothed = rrt.shortcut_path(result.path, edges.edge_free, rng,
+                                     config.shortcut_iterations, radius)
+        smoothed = rrt.prune_vertices(smoothed, edges.edge_free)
+        for _ in range(_EXTRA_SIMPLIFY_ROUNDS):
+            if len(smoothed) <= n_approach:
+                break
+            # Too many vertices to keep them all as waypoints: simplify further.
+            smoothed = rrt.prune_vertices(
+                rrt.shortcut_path(smoothed, edges.edge_free, rng, config.shortcut_iterations,
+                                  radius), edges.edge_free)
         if len(smoothed) <= n_approach:
             break
-        # Too many vertices to keep them all as waypoints: simplify further.
-        smoothed = rrt.prune_vertices(
-            rrt.shortcut_path(smoothed, edges.edge_free, rng, config.shortcut_iterations,
-                              radius), edges.edge_free)
-    if len(smoothed) > n_approach:
-        return plan(ExpertStatus.TOO_MANY_VERTICES,
-                    f"the smoothed path keeps {len(smoothed)} vertices, more than the "
-                    f"{n_approach} approach waypoints")
     approach = spread_waypoints(smoothed, n_approach, radius)
     lift = approach[-1].copy()
     lift[2, 3] += config.lift_height_m

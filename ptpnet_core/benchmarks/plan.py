@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-SHOES_PER_FAMILY = 5
+SHOES_PER_FAMILY = 10
 DEFAULT_SEEDS = 20
 
 
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> dict:
             all_plans += plans
     overall = _figures(all_plans)
     rng = np.random.default_rng(args.seed)
-    checks_per_s = measure_checks_per_s(next(iter(checkers.values())), 100_000, rng)
+    checks_per_s = measure_checks_per_s(next(iter(checkers.values())).collision, 100_000, rng)
     return {
         "median_s": overall["median_s"],
         "p95_s": overall["p95_s"],
