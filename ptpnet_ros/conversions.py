@@ -178,6 +178,23 @@ def distortion_norm(msg: CameraInfo) -> float:
     return float(np.linalg.norm(d)) if d.size else 0.0
 
 
+def restamp_camera_info(msg: CameraInfo, stamp: Time, frame_id: str) -> CameraInfo:
+    """A copy of ``msg`` (every calibration field) with a new stamp and frame id; ``msg`` is
+    left as it is."""
+    out = CameraInfo()
+    out.header.stamp = copy_stamp(stamp)
+    out.header.frame_id = frame_id
+    out.height, out.width = msg.height, msg.width
+    out.distortion_model = msg.distortion_model
+    out.d = list(msg.d)
+    out.k, out.r, out.p = msg.k.copy(), msg.r.copy(), msg.p.copy()
+    out.binning_x, out.binning_y = msg.binning_x, msg.binning_y
+    out.roi.x_offset, out.roi.y_offset = msg.roi.x_offset, msg.roi.y_offset
+    out.roi.height, out.roi.width = msg.roi.height, msg.roi.width
+    out.roi.do_rectify = msg.roi.do_rectify
+    return out
+
+
 def camera_to_camera_info(camera: PinholeCamera, frame_id: str, stamp: Time) -> CameraInfo:
     """``sensor_msgs/CameraInfo`` as realsense2_camera fills it for an undistorted stream:
     K, P = [K | 0], R = I, D = five zeros, ``plumb_bob``, no binning, no ROI."""

@@ -96,6 +96,11 @@ class ParamSpec:
         name = _SCALARS[self.scalar][2]
         return f"{name} array" if self.is_array else name
 
+    @property
+    def a_type_name(self) -> str:
+        """``type_name`` with its article: "an integer", "a double array"."""
+        return f"{'an' if self.type_name[0] in 'aeiou' else 'a'} {self.type_name}"
+
     def constraints(self) -> str:
         """Human-readable constraints for the descriptor's ``additional_constraints``."""
         parts = []
@@ -136,7 +141,7 @@ class ParamSpec:
                 item = float(item)
             if not isinstance(item, self.scalar) or (self.scalar is int
                                                      and isinstance(item, bool)):
-                raise ParameterError(f"parameter '{self.name}' must be a {self.type_name}, got "
+                raise ParameterError(f"parameter '{self.name}' must be {self.a_type_name}, got "
                                      f"{value!r}")
             if self.range is not None:
                 low, high = self.range
@@ -170,9 +175,12 @@ def _element_type(cls: type, name: str, hint: Any) -> tuple[type, bool]:
                          "dataclass")
 
 
-def parameter_specs(config_cls: type, prefix: str = "") -> list[ParamSpec]:
+def parameter_specs(config_cls: type, prefix: str = "",
+                    defaults: Any = None) -> list[ParamSpec]:
     """The parameters of a config dataclass, nested dataclass fields flattened.
 
+    :param defaults: an instance whose values are the defaults (for a nested config whose
+        field default differs from its class's defaults); None: the field defaults.
     :raises ParameterError: for a field without a default or description, an unsupported type
         or unknown metadata keys.
     """
@@ -182,8 +190,10 @@ def parameter_specs(config_cls: type, prefix: str = "") -> list[ParamSpec]:
     specs = []
     for f in dataclasses.fields(config_cls):
         hint = hints[f.name]
+        default = getattr(defaults, f.name) if defaults is not None \
+            else _default_of(config_cls, f)
         if dataclasses.is_dataclass(hint):
-            specs += parameter_specs(hint, f"{prefix}{f.name}.")
+            specs += parameter_specs(hint, f"{prefix}{f.name}.", default)
             continue
         meta = dict(f.metadata)
         unknown = sorted(set(meta) - METADATA_KEYS)
@@ -194,7 +204,6 @@ def parameter_specs(config_cls: type, prefix: str = "") -> list[ParamSpec]:
             raise ParameterError(f"{config_cls.__name__}.{f.name} has no description; every "
                                  "parameter is declared with one")
         scalar, is_array = _element_type(config_cls, f.name, hint)
-        default = _default_of(config_cls, f)
         rng = meta.get("range")
         choices = meta.get("choices")
         spec = ParamSpec(name=f"{prefix}{f.name}", scalar=scalar, is_array=is_array,
@@ -233,7 +242,7 @@ def _declare_one(node: Node, spec: ParamSpec) -> Any:
         given = _override_value(node, spec.name)
         hint = " (write a decimal point, e.g. 30.0, for a double)" if (
             spec.scalar is float and isinstance(given, int)) else ""
-        raise ParameterError(f"parameter '{spec.name}' must be a {spec.type_name}, got "
+        raise ParameterError(f"parameter '{spec.name}' must be {spec.a_type_name}, got "
                              f"{given!r}{hint}") from None
     except InvalidParameterValueException:
         raise ParameterError(f"parameter '{spec.name}' = {_override_value(node, spec.name)!r} "
