@@ -1,0 +1,309 @@
+"""``pick_coordinator``: the ``/pick_shoe`` service (``std_srvs/Trigger``). One call is one pick:
+fresh frame → trajectory → execution → result.
+
+1. Wait for a ``/ptpnet/trajectory_robot`` (PoseArray in ``base_link``) whose image stamp is
+   newer than the call, so the pick uses a frame taken after it was asked for.
+2. Publish it on ``/ptpnet/execute_trajectory`` (the only way anything makes the robot move) and
+   wait for ``trajectory_streamer`` to accept or refuse it on ``/ptpnet/execution_status``.
+3. Wait until the streamer is done (or aborted), then, with ``expect_judge``, for the
+   ``/sim_arm/pick_result`` of that trajectory.
+4. Answer ``success`` and a message with the outcome and the per-stage latencies (image →
+   trajectory, trajectory → robot frame, IK + timing, execution, judge), and publish the same
+   figures as key-values on ``/pick_coordinator/report`` (``diagnostic_msgs/DiagnosticStatus``,
+   see :mod:`ptpnet_ros.motion_status`) for programs such as the cell runner.
+
+A second call while one runs is refused at once. Every wait is bounded by a parameter, and a
+missing node gives a failure that says which one, never a hang.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from ptpnet_ros import motion_status as ms
+from ptpnet_ros import qos
+from ptpnet_ros.conversions import stamp_to_ns
+from ptpnet_ros.params import declare_config
+from ptpnet_ros.spin import run_node
+from ptpnet_ros.trajectory_streamer import COMMAND_QOS
+
+NODE_NAME = "pick_coordinator"
+#: The stages of one pick, in order, as they appear in the answer and the report (``<key>_ms``).
+STAGES = (("image_to_trajectory", "image → trajectory"),
+          ("trajectory_to_robot", "trajectory → robot frame"),
+          ("ik_timing", "IK + timing"),
+          ("execution", "execution"),
+          ("judge", "judge"))
+#: Messages kept per topic for the waiting call (a few seconds of trajectories at 30 Hz).
+INBOX_SIZE = 64
+
+
+@dataclass(frozen=True)
+class CoordinatorConfig:
+    """Parameters of ``pick_coordinator`` (defaults in ``config/pick_coordinator.yaml``)."""
+
+    trajectory_timeout_s: float = field(default=5.0, metadata={
+        "description": "longest wait for a trajectory from a frame newer than the call, "
+                       "seconds", "range": (0.01, 600.0)})
+    accept_timeout_s: float = field(default=2.0, metadata={
+        "description": "longest wait for trajectory_streamer to accept or refuse, seconds",
+        "range": (0.01, 600.0)})
+    execution_margin_s: float = field(default=5.0, metadata={
+        "description": "how much longer than its planned duration an execution may take "
+                       "before the pick fails, seconds", "range": (0.0, 600.0)})
+    judge_timeout_s: float = field(default=30.0, metadata={
+        "description": "longest wait for /sim_arm/pick_result after the execution, seconds",
+        "range": (0.01, 600.0)})
+    expect_judge: bool = field(default=True, metadata={
+        "description": "wait for the simulated arm's verdict on /sim_arm/pick_result; false: "
+                       "the pick succeeds when the streamer is done"})
+
+
+class _ShutdownError(Exception):
+    """The node is being destroyed while a call waits."""
+
+
+class _Inbox:
+    """The recent messages of one topic, ``(arrival_ns, item)``, for a thread that waits for one
+    matching a predicate. A condition variable rather than a bare ``threading.Event``: the
+    waiter needs a message with a property (a stamp newer than its call), and checking under the
+    same lock that ``put`` takes means none can arrive unseen between check and wait."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._items: collections.deque[tuple[int, Any]] = collections.deque(maxlen=INBOX_SIZE)
+        self._closed = False
+
+    def put(self, arrival_ns: int, item: Any) -> None:
+        with self._cond:
+            self._items.append((arrival_ns, item))
+            self._cond.notify_all()
+
+    def wait_for(self, match: Callable[[Any], bool], timeout_s: float
+                 ) -> tuple[int, Any] | None:
+        """The first kept ``(arrival_ns, item)`` whose item matches, waiting up to
+        ``timeout_s`` seconds for one; None on timeout.
+
+        :raises _ShutdownError: when the inbox is closed while waiting.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for entry in self._items:
+                    if match(entry[1]):
+                        return entry
+                remaining = deadline - time.monotonic()
+                if self._closed:
+                    raise _ShutdownError
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+
+class _PickError(Exception):
+    """One pick ended before its result: ``outcome`` names the stage, the text says why."""
+
+    def __init__(self, outcome: str, message: str) -> None:
+        super().__init__(message)
+        self.outcome = outcome
+
+
+class PickCoordinator(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.config = declare_config(self, CoordinatorConfig)
+        self._busy = threading.Lock()
+        self._calls = 0
+        self._camera_trajectories = _Inbox()
+        self._robot_trajectories = _Inbox()
+        self._statuses = _Inbox()
+        self._results = _Inbox()
+        # The service waits (blocking, in its own thread) for messages that other callbacks of
+        # this node deliver, and a second call must be answered "busy" while the first waits:
+        # so every callback is in one reentrant group and main() spins a multi-threaded
+        # executor. The callbacks share only the inboxes (locked) and the busy lock.
+        group = ReentrantCallbackGroup()
+        self.execute_pub = self.create_publisher(PoseArray, "/ptpnet/execute_trajectory",
+                                                 COMMAND_QOS, callback_group=group)
+        self.report_pub = qos.create_publisher(self, DiagnosticStatus, "~/report",
+                                               qos.DIAGNOSTICS, callback_group=group)
+        qos.create_subscription(self, PoseArray, "/ptpnet/trajectory",
+                                self._inbox_callback(self._camera_trajectories), qos.LATCHED,
+                                callback_group=group)
+        qos.create_subscription(self, PoseArray, "/ptpnet/trajectory_robot",
+                                self._inbox_callback(self._robot_trajectories), qos.LATCHED,
+                                callback_group=group)
+        qos.create_subscription(self, DiagnosticStatus, "/ptpnet/execution_status",
+                                self._inbox_callback(self._statuses, ms.status_values),
+                                qos.DIAGNOSTICS, callback_group=group)
+        qos.create_subscription(self, DiagnosticStatus, "/sim_arm/pick_result",
+                                self._inbox_callback(self._results, ms.status_values),
+                                qos.DIAGNOSTICS, callback_group=group)
+        self.create_service(Trigger, "/pick_shoe", self._on_pick, callback_group=group)
+        self.get_logger().info("ready: /pick_shoe")
+
+    def _inbox_callback(self, inbox: _Inbox, convert: Callable[[Any], Any] | None = None
+                        ) -> Callable[[Any], None]:
+        def callback(msg: Any) -> None:
+            inbox.put(self.get_clock().now().nanoseconds, msg if convert is None
+                      else convert(msg))
+        return callback
+
+    def destroy_node(self) -> None:
+        # Wake a call that is waiting, so that shutdown never waits out its timeouts.
+        for inbox in (self._camera_trajectories, self._robot_trajectories, self._statuses,
+                      self._results):
+            inbox.close()
+        super().destroy_node()
+
+    # -- the service ------------------------------------------------------------------------
+
+    def _on_pick(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        if not self._busy.acquire(blocking=False):
+            response.success = False
+            response.message = "busy: a pick is already running; call again when it has answered"
+            self.get_logger().warning("refused /pick_shoe: a pick is already running")
+            return response
+        try:
+            self._calls += 1
+            report = self._pick()
+        except _ShutdownError:
+            report = {"success": False, "outcome": "shutdown",
+                      "message": "pick_coordinator is shutting down"}
+        finally:
+            self._busy.release()
+        report["call"] = self._calls
+        response.success = bool(report["success"])
+        response.message = self._answer_text(report)
+        level = ms.OK if response.success else ms.WARN
+        self.report_pub.publish(ms.make_status(NODE_NAME, level, response.message, report))
+        log = self.get_logger().info if response.success else self.get_logger().warning
+        log(f"/pick_shoe: {response.message}")
+        return response
+
+    @staticmethod
+    def _answer_text(report: dict) -> str:
+        stages = [f"{label} {_format_ms(report[f'{key}_ms'])}" for key, label in STAGES
+                  if math.isfinite(report.get(f"{key}_ms", math.nan))]
+        text = f"{report['outcome']}: {report['message']}"
+        return f"{text} ({', '.join(stages)})" if stages else text
+
+    def _pick(self) -> dict:
+        """One pick; returns the report (``success``, ``outcome``, ``message``, stamp, the
+        stage latencies ``<stage>_ms`` and deviations)."""
+        cfg = self.config
+        call_ns = self.get_clock().now().nanoseconds
+        report: dict[str, Any] = {"stamp": ""}
+        try:
+            arrival_ns, trajectory = self._wait(
+                self._robot_trajectories, lambda m: stamp_to_ns(m.header.stamp) > call_ns,
+                cfg.trajectory_timeout_s, "no_trajectory",
+                f"no trajectory from /ptpnet/trajectory_robot within "
+                f"{cfg.trajectory_timeout_s:g} s: is the inference node running?")
+            stamp_ns = stamp_to_ns(trajectory.header.stamp)
+            stamp = ms.stamp_key(trajectory.header.stamp)
+            report["stamp"] = stamp
+            self._stage_latencies(report, stamp_ns, arrival_ns)
+
+            if self.execute_pub.get_subscription_count() == 0:
+                raise _PickError("no_streamer", "nothing subscribes to "
+                                  "/ptpnet/execute_trajectory: is trajectory_streamer running?")
+            self.execute_pub.publish(trajectory)
+
+            def status_of(*states: str) -> Callable[[dict], bool]:
+                return lambda v: v.get("stamp") == stamp and v.get("state") in states
+
+            _, status = self._wait(
+                self._statuses, status_of(ms.ACCEPTED, ms.REFUSED), cfg.accept_timeout_s,
+                "no_answer", f"trajectory_streamer did not accept or refuse the trajectory "
+                             f"within {cfg.accept_timeout_s:g} s: is it running?")
+            if status["state"] == ms.REFUSED:
+                raise _PickError("refused", f"refused by trajectory_streamer: "
+                                             f"{status.get('reason', '')}")
+            report["ik_timing_ms"] = (ms.float_value(status, "ik_ms")
+                                      + ms.float_value(status, "timing_ms"))
+            report["planned_deviation_m"] = ms.float_value(status, "max_deviation_m")
+            duration = ms.float_value(status, "duration_s")
+            limit = (duration if math.isfinite(duration) else 0.0) + cfg.execution_margin_s
+            done_ns, final = self._wait(
+                self._statuses, status_of(ms.DONE, ms.ABORTED), limit, "execution_timeout",
+                f"the execution did not end within {limit:.1f} s "
+                f"({duration:.2f} s planned): is the arm publishing /joint_states?")
+            report["execution_ms"] = ms.float_value(final, "stream_s") * 1e3
+            report["first_setpoint_ms"] = ms.float_value(final, "first_setpoint_latency_ms")
+            if final["state"] == ms.ABORTED:
+                raise _PickError("aborted", f"execution aborted: {final.get('reason', '')}")
+            if not cfg.expect_judge:
+                report.update(success=True, outcome="executed",
+                              message=f"executed in {report['execution_ms'] / 1e3:.2f} s",
+                              max_deviation_m=report["planned_deviation_m"])
+                return report
+            result_ns, result = self._wait(
+                self._results, lambda v: v.get("stamp") == stamp, cfg.judge_timeout_s,
+                "no_result", f"no /sim_arm/pick_result within {cfg.judge_timeout_s:g} s of "
+                             f"the end of the execution: is sim_arm running?")
+            report["judge_ms"] = (result_ns - done_ns) / 1e6
+            report.update(success=result.get("success") == "true",
+                          outcome=result.get("outcome", "unknown"),
+                          message=result.get("message", ""), shoe=result.get("shoe", ""),
+                          max_deviation_m=ms.float_value(result, "max_deviation_m"))
+            return report
+        except _PickError as exc:
+            report.update(success=False, outcome=exc.outcome, message=str(exc))
+            return report
+
+    def _wait(self, inbox: _Inbox, match: Callable[[Any], bool], timeout_s: float,
+              outcome: str, message: str) -> tuple[int, Any]:
+        found = inbox.wait_for(match, timeout_s)
+        if found is None:
+            raise _PickError(outcome, message)
+        return found
+
+    def _stage_latencies(self, report: dict, stamp_ns: int, robot_arrival_ns: int) -> None:
+        """Image → trajectory (the camera-frame trajectory's arrival) and trajectory → robot
+        frame (from there to the robot-frame one), when the camera-frame one was heard."""
+        camera = self._camera_trajectories.wait_for(
+            lambda m: stamp_to_ns(m.header.stamp) == stamp_ns, 0.0)
+        if camera is None:
+            report["image_to_trajectory_ms"] = math.nan
+            report["trajectory_to_robot_ms"] = math.nan
+            report["image_to_robot_ms"] = (robot_arrival_ns - stamp_ns) / 1e6
+            return
+        report["image_to_trajectory_ms"] = (camera[0] - stamp_ns) / 1e6
+        report["trajectory_to_robot_ms"] = (robot_arrival_ns - camera[0]) / 1e6
+        report["image_to_robot_ms"] = (robot_arrival_ns - stamp_ns) / 1e6
+
+
+def _format_ms(value: float) -> str:
+    return f"{value / 1e3:.2f} s" if value >= 1000.0 else f"{value:.0f} ms"
+
+
+def main(args: list[str] | None = None) -> int:
+    # Threads: one for a waiting call, one to answer a second call "busy", two for the
+    # subscriptions that deliver what the waiting call needs.
+    return run_node(PickCoordinator, NODE_NAME, args=args, threads=4)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,376 @@
+"""``sim_arm``: the simulated arm. It executes the streamed joint setpoints, publishes
+``/joint_states``, records the hook path it executed and judges the pick against the simulated
+scene with the core judge.
+
+Topics (all remappable):
+
+* in ``/forward_position_controller/commands`` (``std_msgs/Float64MultiArray``, one joint
+  vector in radians per control period, in the robot's joint order); ``/sim/scene``
+  (``std_msgs/String`` JSON ``{shoe, T_W_shoe, seed}`` from ``sim_camera``, latched; W is the
+  table frame = ``base_link``); ``/ptpnet/execute_trajectory`` (the planned waypoints, for the
+  deviation of the executed path from the plan) and ``/ptpnet/execution_status`` (which
+  trajectory is executing, where its hook path starts, when streaming is done).
+* out ``/joint_states`` (``sensor_msgs/JointState`` at the control rate) and
+  ``/sim_arm/pick_result`` (``diagnostic_msgs/DiagnosticStatus``, see
+  :mod:`ptpnet_ros.motion_status`: ``outcome``, ``success``, ``message``,
+  ``max_deviation_m``, ``stamp``, ``judge_ms``, ``shoe``).
+
+The arm follows each commanded position exactly, or through a first-order lag of time constant
+``lag_time_constant_s``. A motion begins with the first setpoint after rest and ends when the
+streamer reports ``done``/``aborted`` or setpoints stop for ``motion_end_periods`` periods, once
+the arm has settled (or ``max_settle_s`` passed). The executed path (FK of the hook frame E at
+every control period) is then judged, and the arm is put back at home for the next pick.
+NaN or wrong-length setpoints are logged and dropped.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
+from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_ros import motion_status as ms
+from ptpnet_ros import qos
+from ptpnet_ros.conversions import ConversionError, pose_array_to_matrices
+from ptpnet_ros.params import declare_config
+from ptpnet_ros.spin import run_node
+from ptpnet_ros.trajectory_streamer import COMMAND_QOS, SETPOINT_QOS
+
+NODE_NAME = "sim_arm"
+#: Joint states: reliable keep-last 10, as ros2_control's joint_state_broadcaster publishes.
+JOINT_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+#: Planned trajectories remembered for the deviation of the executed path (by image stamp).
+PLANS_KEPT = 8
+
+
+@dataclass(frozen=True)
+class SimArmConfig:
+    """Parameters of ``sim_arm`` (defaults in ``config/sim_arm.yaml``).
+
+    :raises ConfigError: naming the field that is out of range.
+    """
+
+    control_rate_hz: float = field(default=125.0, metadata={
+        "description": "integration and /joint_states rate, Hz", "range": (1.0, 1000.0)})
+    lag_time_constant_s: float = field(default=0.0, metadata={
+        "description": "time constant of the first-order lag with which the joints follow "
+                       "the commanded positions, seconds (0: exactly)", "range": (0.0, 1.0)})
+    motion_end_periods: int = field(default=10, metadata={
+        "description": "control periods without a setpoint after which a motion has ended",
+        "range": (1, 10000)})
+    settle_tolerance_rad: float = field(default=1e-4, metadata={
+        "description": "a motion ends once every joint is this close to its last command, "
+                       "radians", "range": (1e-9, 0.1)})
+    max_settle_s: float = field(default=2.0, metadata={
+        "description": "longest wait for the joints to settle after the last setpoint, "
+                       "seconds", "range": (0.0, 60.0)})
+    judge: bool = field(default=True, metadata={
+        "description": "judge every motion against /sim/scene and publish "
+                       "/sim_arm/pick_result"})
+    home: tuple[float, ...] = field(default=(), metadata={
+        "description": "joint positions, radians, the arm starts at and returns to after "
+                       "every motion; empty: the robot YAML's home"})
+    robot_config: str = field(default="", metadata={
+        "description": "robot YAML (ptpnet_core.kinematics); empty: config/robot.yaml"})
+    hook_config: str = field(default="", metadata={
+        "description": "hook YAML (ptpnet_core.hook); empty: config/hook.yaml"})
+    judge_config: str = field(default="", metadata={
+        "description": "judge YAML (ptpnet_core.judge); empty: config/judge.yaml"})
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in self.home):
+            raise ConfigError(f"sim_arm home must be finite joint positions, got "
+                              f"{list(self.home)}")
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """One executed motion, handed from the control loop to the judge.
+
+    :param q: (K, 6) joint positions at every control period, radians.
+    :param setpoint_index: (K,) index of the setpoint commanded at each row.
+    :param stamp: image stamp of the trajectory (``motion_status.stamp_key``), "" if unknown.
+    :param path_start_index: first setpoint of the hook path proper (after the transfer move).
+    :param ended_by: why the motion was deemed over.
+    :param plan: (N, 4, 4) the planned waypoints T_base_E, None if they were not heard.
+    """
+
+    q: np.ndarray
+    setpoint_index: np.ndarray
+    stamp: str
+    path_start_index: int
+    ended_by: str
+    plan: np.ndarray | None
+
+
+def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(K,) distance of each of ``points`` (K, 3) to the polyline through ``vertices`` (N, 3),
+    N ≥ 1 (a point for N = 1), in the points' unit."""
+    a, b = vertices[:-1], vertices[1:]
+    if len(vertices) == 1:
+        return np.linalg.norm(points - vertices[0], axis=1)
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    rel = points[:, None, :] - a[None]
+    s = np.where(dd > 0, np.einsum("kij,ij->ki", rel, d) / np.where(dd > 0, dd, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    closest = a[None] + s[..., None] * d[None]
+    return np.linalg.norm(points[:, None, :] - closest, axis=2).min(axis=1)
+
+
+class _Judge:
+    """The judge's thread: loads scenes (seconds for a new shoe's distance field) and judges
+    finished motions, so that the control loop keeps its rate meanwhile. A plain worker thread
+    with a queue rather than a second callback group under rclpy's MultiThreadedExecutor:
+    that executor, serving a 125 Hz timer and 125 Hz subscriptions, stalls the whole process
+    for tenths of a second at a time (measured), and the streamer counts that as the arm
+    dying."""
+
+    def __init__(self, node: SimArm, robot_config: str | None) -> None:
+        from ptpnet_core.kinematics import RobotModel
+
+        self._node = node
+        # This thread's own model: RobotModel is not thread-safe.
+        self._robot = RobotModel.from_config(robot_config, hook=node.hook)
+        self.scene: dict | None = None
+        self._jobs: queue.Queue = queue.Queue()
+        self._thread = threading.Thread(target=self._run, name="sim_arm_judge", daemon=True)
+        self._thread.start()
+
+    def submit_scene(self, text: str) -> None:
+        self._jobs.put(("scene", text))
+
+    def submit_motion(self, motion: Motion) -> None:
+        self._jobs.put(("motion", motion))
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._jobs.put(None)
+        self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            kind, data = job
+            try:
+                if kind == "scene":
+                    self._load_scene(data)
+                else:
+                    self._node.result_pub.publish(self._judge(data))
+            # Whatever one job raises, the thread must live on to judge the next pick.
+            except Exception as exc:
+                self._node.get_logger().error(f"sim_arm judge failed on a {kind}: {exc!r}")
+
+    def _load_scene(self, text: str) -> None:
+        from ptpnet_core.catalog import resolve_shoe
+        from ptpnet_core.expert import shoe_sdf
+
+        config = self._node.judge_config
+        try:
+            scene = json.loads(text)
+            name = str(scene["shoe"])
+            T_W_shoe = np.array(scene["T_W_shoe"], dtype=np.float64)
+            if T_W_shoe.shape != (4, 4) or not np.isfinite(T_W_shoe).all():
+                raise ValueError(f"T_W_shoe must be 4x4 finite numbers, got {scene['T_W_shoe']}")
+            t0 = time.perf_counter()
+            shoe = resolve_shoe(name)
+            sdf = shoe_sdf(shoe, config.sdf_voxel_m)
+        except (ValueError, KeyError, TypeError, PtpnetError) as exc:
+            self.scene = None
+            self._node.get_logger().error(
+                f"cannot use the scene on /sim/scene ({text[:200]!r}): {exc}")
+            return
+        self.scene = {"name": name, "shoe": shoe, "T_W_shoe": T_W_shoe, "sdf": sdf,
+                      "seed": scene.get("seed")}
+        self._node.get_logger().info(
+            f"scene: {name} at ({T_W_shoe[0, 3]:.3f}, {T_W_shoe[1, 3]:.3f}) m, loaded in "
+            f"{time.perf_counter() - t0:.2f} s")
+
+    def _judge(self, motion: Motion) -> DiagnosticStatus:
+        from ptpnet_core.judge import judge_pick
+
+        t0 = time.perf_counter()
+        path_W = self._robot.fk_batch(motion.q)
+        deviation = math.nan
+        on_path = motion.setpoint_index >= motion.path_start_index
+        if motion.plan is not None and on_path.any():
+            deviation = float(distance_to_polyline(path_W[on_path, :3, 3],
+                                                   motion.plan[:, :3, 3]).max())
+        values = {"stamp": motion.stamp, "samples": len(motion.q), "ended_by": motion.ended_by,
+                  "max_deviation_m": deviation}
+        scene = self.scene
+        logger = self._node.get_logger()
+        if scene is None:
+            message = "no scene from /sim/scene to judge against: is sim_camera running?"
+            values.update(outcome="no_scene", success=False, shoe="")
+            logger.error(message)
+            return ms.make_status(NODE_NAME, ms.ERROR, message, {"message": message, **values})
+        verdict = judge_pick(scene["shoe"], scene["T_W_shoe"], path_W, self._node.hook,
+                             self._node.judge_config, sdf=scene["sdf"])
+        judge_ms = (time.perf_counter() - t0) * 1e3
+        values.update(outcome=verdict.outcome.value, success=verdict.success,
+                      message=verdict.message, shoe=scene["name"], judge_ms=judge_ms)
+        logger.info(f"pick {motion.stamp or '(unknown trajectory)'} on {scene['name']}: "
+                    f"{verdict.outcome.value}: {verdict.message} (judged in {judge_ms:.0f} ms)")
+        return ms.make_status(NODE_NAME, ms.OK if verdict.success else ms.WARN,
+                              f"{verdict.outcome.value}: {verdict.message}", values)
+
+
+class SimArm(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.config = declare_config(self, SimArmConfig)
+        from ptpnet_core.hook import load_hook
+        from ptpnet_core.judge import load_judge_config
+        from ptpnet_core.kinematics import RobotModel
+
+        self.hook = load_hook(self.config.hook_config or None)
+        self.judge_config = load_judge_config(self.config.judge_config or None)
+        robot = RobotModel.from_config(self.config.robot_config or None, hook=self.hook)
+        self.joint_names = robot.joint_names
+        home = np.array(self.config.home if self.config.home else robot.home)
+        if home.shape != (len(self.joint_names),):
+            raise ConfigError(f"sim_arm home must have {len(self.joint_names)} joint positions, "
+                              f"got {home.tolist()}")
+        self.home = home
+        self._period = 1.0 / self.config.control_rate_hz
+        self._alpha = (1.0 if self.config.lag_time_constant_s == 0.0
+                       else 1.0 - math.exp(-self._period / self.config.lag_time_constant_s))
+
+        # Control state. Every callback below runs in main()'s single-threaded executor.
+        self._q = home.copy()
+        self._q_cmd = home.copy()
+        self._rows: list[np.ndarray] | None = None
+        self._row_index: list[int] = []
+        self._setpoints = 0
+        self._last_setpoint = -math.inf
+        self._streamer_sent: int | None = None
+        self._plan = {"stamp": "", "path_start_index": 0}
+        self._plans: collections.OrderedDict[str, np.ndarray] = collections.OrderedDict()
+        self.result_pub = qos.create_publisher(self, DiagnosticStatus, "/sim_arm/pick_result",
+                                               qos.DIAGNOSTICS)
+        self._judge = (_Judge(self, self.config.robot_config or None) if self.config.judge
+                       else None)
+
+        self.joint_state_pub = self.create_publisher(JointState, "/joint_states",
+                                                     JOINT_STATE_QOS)
+        self.create_subscription(Float64MultiArray, "/forward_position_controller/commands",
+                                 self._on_setpoint, SETPOINT_QOS)
+        qos.create_subscription(self, DiagnosticStatus, "/ptpnet/execution_status",
+                                self._on_status, qos.DIAGNOSTICS)
+        qos.create_subscription(self, PoseArray, "/ptpnet/execute_trajectory", self._on_plan,
+                                COMMAND_QOS)
+        qos.create_subscription(self, String, "/sim/scene", self._on_scene, qos.LATCHED)
+        self.timer = self.create_timer(self._period, self._on_tick)
+        self.get_logger().info(
+            f"ready: {len(self.joint_names)} joints at home, {self.config.control_rate_hz:g} Hz, "
+            f"lag {self.config.lag_time_constant_s:g} s, judge "
+            f"{'on' if self.config.judge else 'off'}")
+
+    @property
+    def scene(self) -> dict | None:
+        """The scene the next motion is judged against (None before one arrived)."""
+        return None if self._judge is None else self._judge.scene
+
+    def destroy_node(self) -> None:
+        if self._judge is not None:
+            self._judge.stop()
+        super().destroy_node()
+
+    # -- inputs -----------------------------------------------------------------------------
+
+    def _on_setpoint(self, msg: Float64MultiArray) -> None:
+        q = np.asarray(msg.data, dtype=np.float64)
+        if q.shape != (len(self.joint_names),) or not np.isfinite(q).all():
+            self.get_logger().error(
+                f"dropped a setpoint: expected {len(self.joint_names)} finite joint positions "
+                f"({', '.join(self.joint_names)}), got {q.tolist()}", throttle_duration_sec=2.0)
+            return
+        if self._rows is None:
+            self._rows, self._row_index, self._setpoints = [], [], 0
+        self._q_cmd = q
+        self._setpoints += 1
+        self._last_setpoint = time.monotonic()
+
+    def _on_status(self, msg: DiagnosticStatus) -> None:
+        values = ms.status_values(msg)
+        state = values.get("state")
+        if state == ms.ACCEPTED:
+            self._streamer_sent = None
+            start = ms.float_value(values, "path_start_index")
+            self._plan = {"stamp": values.get("stamp", ""),
+                          "path_start_index": int(start) if math.isfinite(start) else 0}
+        elif state in (ms.DONE, ms.ABORTED) and values.get("stamp") == self._plan["stamp"]:
+            # Setpoints and status travel on different topics: the motion is over once the
+            # setpoints the streamer says it sent have all arrived.
+            sent = ms.float_value(values, "sent")
+            self._streamer_sent = int(sent) if math.isfinite(sent) else 0
+
+    def _on_plan(self, msg: PoseArray) -> None:
+        try:
+            waypoints = pose_array_to_matrices(msg)
+        except ConversionError:
+            return  # the streamer refuses it and says why; there will be no motion to judge
+        self._plans[ms.stamp_key(msg.header.stamp)] = waypoints
+        while len(self._plans) > PLANS_KEPT:
+            self._plans.popitem(last=False)
+
+    def _on_scene(self, msg: String) -> None:
+        if self._judge is not None:
+            self._judge.submit_scene(msg.data)
+
+    # -- control loop -----------------------------------------------------------------------
+
+    def _on_tick(self) -> None:
+        self._q = self._q + self._alpha * (self._q_cmd - self._q)
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.name = list(self.joint_names)
+        msg.position = self._q.tolist()
+        self.joint_state_pub.publish(msg)
+        if self._rows is None:
+            return
+        self._rows.append(self._q.copy())
+        self._row_index.append(self._setpoints - 1)
+        quiet = time.monotonic() - self._last_setpoint
+        streamer_done = self._streamer_sent is not None and self._setpoints >= self._streamer_sent
+        if not (streamer_done or quiet > self.config.motion_end_periods * self._period):
+            return
+        settled = np.abs(self._q - self._q_cmd).max() <= self.config.settle_tolerance_rad
+        if not settled and quiet <= self.config.max_settle_s:
+            return
+        ended_by = "streamer done" if streamer_done else f"no setpoint for {quiet:.2f} s"
+        stamp = self._plan["stamp"]
+        motion = Motion(np.array(self._rows), np.array(self._row_index), stamp,
+                        self._plan["path_start_index"], ended_by, self._plans.get(stamp))
+        self._rows, self._streamer_sent = None, None
+        self._plan = {"stamp": "", "path_start_index": 0}
+        # Back to home for the next pick (a simulated reset: the next trajectory is planned
+        # from the joint states, so it starts here).
+        self._q, self._q_cmd = self.home.copy(), self.home.copy()
+        if self._judge is not None:
+            self._judge.submit_motion(motion)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimArm, NODE_NAME, args=args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,491 @@
+"""The motion half of the cell, node by node, in one process on a private ROS context:
+``trajectory_streamer`` (refusals with their reasons and nothing streamed; a reachable
+trajectory as JTC-shaped JointTrajectory and every setpoint exactly once, checked against the
+core IK + timing; busy; stale joint states), ``sim_arm`` (the lag recurrence, bad setpoints
+dropped; its verdict against the core judge on the path it published) and ``pick_coordinator``
+(busy at once, a bounded clear failure, only a trajectory newer than the call, a whole pick with
+its stage latencies)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ptpnet_core.benchmarks.motion import pick_waypoints
+from ptpnet_core.kinematics import RobotModel
+from ptpnet_core.se3 import make_transform, rot_z
+from ptpnet_core.timing import time_joint_path
+from ptpnet_ros import motion_status as ms
+from ptpnet_ros import qos
+from ptpnet_ros.conversions import matrices_to_pose_array, ns_to_stamp, stamp_to_ns
+from ptpnet_ros.params import as_overrides
+from ptpnet_ros.pick_coordinator import PickCoordinator
+from ptpnet_ros.sim_arm import JOINT_STATE_QOS, SimArm, distance_to_polyline
+from ptpnet_ros.trajectory_streamer import COMMAND_QOS, SETPOINT_QOS, TrajectoryStreamer
+
+WAIT_S = 20.0
+
+
+class Recorder:
+    """Every message of one subscription, for the test thread to wait on (bounded)."""
+
+    def __init__(self, convert: Callable | None = None) -> None:
+        self._cond = threading.Condition()
+        self._items: list = []
+        self._convert = convert
+
+    def __call__(self, msg) -> None:
+        with self._cond:
+            self._items.append(msg if self._convert is None else self._convert(msg))
+            self._cond.notify_all()
+
+    @property
+    def items(self) -> list:
+        with self._cond:
+            return list(self._items)
+
+    def wait_for(self, match: Callable, what: str, timeout_s: float = WAIT_S):
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for item in self._items:
+                    if match(item):
+                        return item
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AssertionError(f"no {what} within {timeout_s} s; got "
+                                         f"{self._items[-5:]}")
+                self._cond.wait(remaining)
+
+
+class Graph:
+    """Each node spun by an executor of its own in a thread of its own, as the separate
+    processes of the cell spin them (one executor serving every node here would make each of
+    its wake-ups walk all their entities, too slow for two 125 Hz loops on a busy machine);
+    the test thread only publishes, calls and waits."""
+
+    def __init__(self, context) -> None:
+        self.context = context
+        self._spinning: dict[Node, tuple] = {}
+        self.probe = self.add(Node("motion_test_probe", context=context))
+
+    def add(self, node: Node, threads: int = 1) -> Node:
+        executor = (SingleThreadedExecutor(context=self.context) if threads == 1
+                    else MultiThreadedExecutor(num_threads=threads, context=self.context))
+        executor.add_node(node)
+        thread = threading.Thread(target=executor.spin, daemon=True)
+        thread.start()
+        self._spinning[node] = (executor, thread)
+        return node
+
+    def remove(self, node: Node) -> None:
+        executor, thread = self._spinning.pop(node)
+        executor.shutdown()
+        thread.join(timeout=5.0)
+        node.destroy_node()
+
+    def record(self, msg_type, topic: str, qos_profile, convert: Callable | None = None
+               ) -> Recorder:
+        recorder = Recorder(convert)
+        self.probe.create_subscription(msg_type, topic, recorder, qos_profile)
+        return recorder
+
+    def wait_matched(self, publisher, timeout_s: float = WAIT_S) -> None:
+        """Wait (bounded) until ``publisher`` has a subscriber, so nothing is published into
+        the void while discovery is still going on."""
+        deadline = time.monotonic() + timeout_s
+        while publisher.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"nobody subscribed to {publisher.topic_name}")
+            threading.Event().wait(0.01)
+
+    def close(self) -> None:
+        for node in list(self._spinning)[::-1]:
+            self.remove(node)
+
+
+@pytest.fixture
+def graph(ros_context):
+    g = Graph(ros_context)
+    try:
+        yield g
+    finally:
+        g.close()
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel.from_config()
+
+
+def streamer(graph: Graph, **params) -> TrajectoryStreamer:
+    return graph.add(TrajectoryStreamer(context=graph.context,
+                                        parameter_overrides=as_overrides(params)))
+
+
+def arm(graph: Graph, **params) -> SimArm:
+    return graph.add(SimArm(context=graph.context, parameter_overrides=as_overrides(params)))
+
+
+def statuses(graph: Graph) -> Recorder:
+    return graph.record(DiagnosticStatus, "/ptpnet/execution_status", qos.DIAGNOSTICS,
+                        ms.status_values)
+
+
+def now_stamp(node: Node) -> Time:
+    return node.get_clock().now().to_msg()
+
+
+def state_of(recorder: Recorder, stamp: Time, *states: str, timeout_s: float = WAIT_S) -> dict:
+    key = ms.stamp_key(stamp)
+    return recorder.wait_for(lambda v: v.get("stamp") == key and v.get("state") in states,
+                             f"status {states} for {key}", timeout_s)
+
+
+def wait_joint_states(graph: Graph, node: TrajectoryStreamer) -> None:
+    """Until the streamer has heard the arm (bounded)."""
+    deadline = time.monotonic() + WAIT_S
+    while node._joint_state_age() > 0.1:
+        assert time.monotonic() < deadline, "the streamer never heard /joint_states"
+        threading.Event().wait(0.01)
+
+
+# -- trajectory_streamer ----------------------------------------------------------------------
+
+def test_streamer_refuses_with_the_reason_and_streams_nothing(graph, robot):
+    node = streamer(graph)
+    status = statuses(graph)
+    setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
+                             SETPOINT_QOS)
+    plans = graph.record(JointTrajectory, "/ptpnet/joint_trajectory", qos.LATCHED)
+    pub = graph.probe.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+    graph.wait_matched(pub)
+    W = pick_waypoints()
+
+    stamp = now_stamp(graph.probe)
+    pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+    refused = state_of(status, stamp, ms.REFUSED, ms.ACCEPTED)
+    assert refused["state"] == ms.REFUSED
+    assert "no fresh /joint_states (last one never" in refused["reason"]
+
+    arm(graph, judge=False)
+    wait_joint_states(graph, node)
+    cases = []
+    far = W.copy()
+    far[:, 0, 3] += 3.0
+    cases.append((matrices_to_pose_array(far, "base_link", now_stamp(graph.probe)),
+                  ["IK failed: waypoint 0 of 9", "is unreachable: out of reach"]))
+    wrong_frame = matrices_to_pose_array(W, "camera_color_optical_frame",
+                                         ns_to_stamp(stamp_to_ns(stamp) + 1))
+    cases.append((wrong_frame, ["in frame 'camera_color_optical_frame', expected 'base_link'"]))
+    nan = matrices_to_pose_array(W, "base_link", ns_to_stamp(stamp_to_ns(stamp) + 2))
+    nan.poses[4].position.y = math.nan
+    cases.append((nan, ["bad trajectory: pose 4 holds NaN or inf"]))
+    short = matrices_to_pose_array(W[:1], "base_link", ns_to_stamp(stamp_to_ns(stamp) + 3))
+    cases.append((short, ["needs at least 2 poses, got 1"]))
+    for msg, expected in cases:
+        pub.publish(msg)
+        refused = state_of(status, msg.header.stamp, ms.REFUSED, ms.ACCEPTED)
+        assert refused["state"] == ms.REFUSED
+        for text in expected:
+            assert text in refused["reason"], refused["reason"]
+    assert not node.executing
+    # The streamer publishes setpoints and the plan in the callback that accepts, so after the
+    # refusals have been reported, none can be on the way.
+    assert setpoints.items == [] and plans.items == []
+
+
+def test_streamer_streams_every_setpoint_once_with_a_jtc_trajectory(graph, robot):
+    node = streamer(graph)
+    sim = arm(graph, judge=False)
+    status = statuses(graph)
+    setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
+                             SETPOINT_QOS, lambda m: np.array(m.data))
+    plans = graph.record(JointTrajectory, "/ptpnet/joint_trajectory", qos.LATCHED)
+    pub = graph.probe.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+    graph.wait_matched(pub)
+    wait_joint_states(graph, node)
+    W = pick_waypoints()
+    stamp = now_stamp(graph.probe)
+    pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+    accepted = state_of(status, stamp, ms.ACCEPTED, ms.REFUSED)
+    assert accepted["state"] == ms.ACCEPTED, accepted
+
+    # A second trajectory while the first executes is refused, and the first goes on.
+    second = ns_to_stamp(stamp_to_ns(stamp) + 1)
+    pub.publish(matrices_to_pose_array(W, "base_link", second))
+    busy = state_of(status, second, ms.REFUSED, ms.ACCEPTED)
+    assert busy["state"] == ms.REFUSED
+    assert busy["reason"].startswith(f"busy: still executing the trajectory stamped "
+                                     f"{ms.stamp_key(stamp)}")
+
+    done = state_of(status, stamp, ms.DONE, ms.ABORTED)
+    assert done["state"] == ms.DONE, done
+    plan = plans.wait_for(lambda m: True, "joint trajectory")
+    # What a JointTrajectoryController takes: start now, named joints, timed full points.
+    assert (plan.header.stamp.sec, plan.header.stamp.nanosec) == (0, 0)
+    assert tuple(plan.joint_names) == robot.joint_names
+    times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+                      for p in plan.points])
+    assert np.allclose(times, np.arange(len(times)) / 125.0, atol=1e-9)
+    for point in plan.points:
+        assert len(point.positions) == len(point.velocities) == len(point.accelerations) == 6
+
+    # The same plan as the core's IK + timing from the state the arm was in (home).
+    reference = time_joint_path(robot.solve_trajectory_ik(W, sim.home), robot.limits)
+    positions = np.array([p.positions for p in plan.points])
+    assert positions.shape == reference.positions.shape
+    assert np.allclose(positions, reference.positions, atol=1e-9)
+    assert np.allclose([p.velocities for p in plan.points], reference.velocities, atol=1e-9)
+    assert np.allclose([p.accelerations for p in plan.points], reference.accelerations,
+                       atol=1e-9)
+
+    # Every setpoint exactly once, in order, the first at the current position.
+    streamed = np.array(setpoints.items)
+    assert streamed.shape == positions.shape
+    assert np.array_equal(streamed, positions)
+    assert np.allclose(streamed[0], sim.home, atol=1e-12)
+    assert int(done["sent"]) == int(accepted["setpoints"]) == len(positions)
+    assert float(accepted["duration_s"]) == pytest.approx(reference.duration_s)
+    assert float(accepted["max_deviation_m"]) <= 0.005
+    assert float(done["first_setpoint_latency_ms"]) > 0
+    for key in ("ik_ms", "timing_ms"):
+        assert float(accepted[key]) > 0
+
+
+def test_streamer_stops_when_joint_states_go_stale(graph):
+    node = streamer(graph, joint_state_timeout_s=0.2)
+    sim = arm(graph, judge=False)
+    status = statuses(graph)
+    setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
+                             SETPOINT_QOS)
+    pub = graph.probe.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+    graph.wait_matched(pub)
+    wait_joint_states(graph, node)
+    stamp = now_stamp(graph.probe)
+    pub.publish(matrices_to_pose_array(pick_waypoints(), "base_link", stamp))
+    accepted = state_of(status, stamp, ms.ACCEPTED, ms.REFUSED)
+    assert accepted["state"] == ms.ACCEPTED
+    setpoints.wait_for(lambda m: True, "a setpoint")
+    graph.remove(sim)
+    aborted = state_of(status, stamp, ms.DONE, ms.ABORTED)
+    assert aborted["state"] == ms.ABORTED
+    assert "/joint_states went stale" in aborted["reason"]
+    assert "limit 0.2 s" in aborted["reason"]
+    assert 0 < int(aborted["sent"]) < int(accepted["setpoints"])
+    assert not node.executing
+    count = len(setpoints.items)
+    assert count == int(aborted["sent"])
+
+
+# -- sim_arm ----------------------------------------------------------------------------------
+
+def test_sim_arm_follows_through_its_lag_and_drops_bad_setpoints(graph):
+    tau, rate = 0.05, 125.0
+    sim = arm(graph, judge=False, lag_time_constant_s=tau, control_rate_hz=rate)
+    states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
+                          lambda m: (tuple(m.name), np.array(m.position)))
+    pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
+                                       SETPOINT_QOS)
+    graph.wait_matched(pub)
+    states.wait_for(lambda s: True, "a joint state")
+    target = sim.home + np.array([0.1, -0.05, 0.02, 0.0, 0.03, -0.2])
+    pub.publish(Float64MultiArray(data=[0.0, math.nan, 0.0, 0.0, 0.0, 0.0]))
+    pub.publish(Float64MultiArray(data=[0.0] * 5))
+    pub.publish(Float64MultiArray(data=target.tolist()))
+    states.wait_for(lambda s: np.abs(s[1] - target).max() < 0.5 * np.abs(target - sim.home).max(),
+                    "the arm half way to the target")
+    rows = states.items
+    assert all(names == sim.joint_names for names, _ in rows)
+    q = np.array([r[1] for r in rows])
+    assert np.isfinite(q).all()
+    moving = np.flatnonzero(np.abs(q - sim.home).max(axis=1) > 0)
+    first = int(moving[0])
+    # Before the good setpoint, the bad ones changed nothing.
+    assert np.array_equal(q[:first], np.broadcast_to(sim.home, (first, 6)))
+    # From then on, the distance to the command shrinks by exp(-dt/tau) every period.
+    decay = math.exp(-1.0 / (rate * tau))
+    error = target - q[first - 1:]
+    assert len(error) >= 3
+    assert np.allclose(error[1:], decay * error[:-1], atol=1e-12)
+
+
+def test_distance_to_polyline_against_dense_sampling():
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        vertices = rng.normal(0, 0.2, (int(rng.integers(1, 6)), 3))
+        points = rng.normal(0, 0.3, (40, 3))
+        s = np.linspace(0, 1, 4001)
+        dense = (vertices[None, 0] if len(vertices) == 1 else np.concatenate(
+            [a + s[:, None] * (b - a) for a, b in itertools.pairwise(vertices)]))
+        slow = np.linalg.norm(points[:, None] - dense[None], axis=2).min(axis=1)
+        fast = distance_to_polyline(points, vertices)
+        assert np.all(fast <= slow + 1e-12)
+        assert np.allclose(fast, slow, atol=5e-4)
+
+
+# -- pick_coordinator -------------------------------------------------------------------------
+
+def call(client):
+    """Call /pick_shoe; returns the future and an event set when it completes."""
+    future = client.call_async(Trigger.Request())
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    return future, done
+
+
+def coordinator_client(graph: Graph, **params):
+    """A coordinator and a /pick_shoe client for it."""
+    coordinator = graph.add(PickCoordinator(context=graph.context,
+                                            parameter_overrides=as_overrides(params)), threads=4)
+    client = graph.probe.create_client(Trigger, "/pick_shoe")
+    assert client.wait_for_service(timeout_sec=WAIT_S)
+    return coordinator, client
+
+
+def test_coordinator_refuses_a_second_call_at_once_and_fails_clearly_without_trajectory(graph):
+    coordinator, client = coordinator_client(graph, trajectory_timeout_s=1.5)
+    reports = graph.record(DiagnosticStatus, "/pick_coordinator/report", qos.DIAGNOSTICS,
+                           ms.status_values)
+    first, first_done = call(client)
+    # The second call is made once the first is being served (its report is not out yet).
+    deadline = time.monotonic() + WAIT_S
+    while not coordinator._busy.locked():
+        assert time.monotonic() < deadline
+        threading.Event().wait(0.005)
+    second, second_done = call(client)
+    assert second_done.wait(WAIT_S)
+    assert not first_done.is_set(), "the busy answer must not wait for the running pick"
+    assert second.result().success is False
+    assert second.result().message.startswith("busy: a pick is already running")
+    assert first_done.wait(WAIT_S)
+    answer = first.result()
+    assert answer.success is False
+    assert answer.message == ("no_trajectory: no trajectory from /ptpnet/trajectory_robot "
+                              "within 1.5 s: is the inference node running?")
+    report = reports.wait_for(lambda v: True, "a report")
+    assert report["outcome"] == "no_trajectory" and report["success"] == "false"
+
+
+def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
+    _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
+    probe = graph.probe
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    status_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/execution_status",
+                                        qos.DIAGNOSTICS)
+    executed = Recorder()
+
+    def fake_streamer(msg: PoseArray) -> None:
+        executed(msg)
+        status_pub.publish(ms.make_status("fake_streamer", ms.WARN, "refused", {
+            "state": ms.REFUSED, "stamp": ms.stamp_key(msg.header.stamp),
+            "reason": "test: refused on purpose"}))
+
+    probe.create_subscription(PoseArray, "/ptpnet/execute_trajectory", fake_streamer,
+                              COMMAND_QOS)
+    W = pick_waypoints()
+    old_stamp = ns_to_stamp(probe.get_clock().now().nanoseconds - 10 * 10**9)
+    graph.wait_matched(robot_pub)
+    robot_pub.publish(matrices_to_pose_array(W, "base_link", old_stamp))
+    before_ns = probe.get_clock().now().nanoseconds
+    # A camera-rate stream of fresh trajectories, as camera_to_robot would publish.
+    camera = probe.create_timer(0.05, lambda: robot_pub.publish(
+        matrices_to_pose_array(W, "base_link", now_stamp(probe))))
+    future, done = call(client)
+    assert done.wait(WAIT_S)
+    camera.cancel()
+    answer = future.result()
+    assert answer.success is False
+    assert answer.message.startswith("refused: refused by trajectory_streamer: test: refused "
+                                     "on purpose")
+    runs = executed.items
+    assert len(runs) == 1
+    assert stamp_to_ns(runs[0].header.stamp) > before_ns
+    assert np.allclose([[p.position.x, p.position.y, p.position.z] for p in runs[0].poses],
+                       W[:, :3, 3])
+
+
+def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
+    """Coordinator + streamer + simulated arm, with the trajectory and scene published as the
+    perception nodes would: the answer carries the arm's verdict, which is the core judge's on
+    the path the arm published, and every stage's latency."""
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.hook import load_hook
+    from ptpnet_core.judge import judge_pick, load_judge_config
+
+    node = streamer(graph)
+    sim = arm(graph)
+    _, client = coordinator_client(graph)
+    probe = graph.probe
+    reports = graph.record(DiagnosticStatus, "/pick_coordinator/report", qos.DIAGNOSTICS,
+                           ms.status_values)
+    results = graph.record(DiagnosticStatus, "/sim_arm/pick_result", qos.DIAGNOSTICS,
+                           ms.status_values)
+    states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
+                          lambda m: np.array(m.position))
+    T_W_shoe = make_transform(rot_z(0.1), [0.52, 0.01, 0.0])
+    scene_pub = probe.create_publisher(String, "/sim/scene", qos.LATCHED)
+    scene_pub.publish(String(data=json.dumps({"shoe": "pump_000",
+                                              "T_W_shoe": T_W_shoe.tolist(), "seed": 0})))
+    camera_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    W = pick_waypoints((0.52, 0.01, 0.0))
+
+    def perceive() -> None:
+        stamp = now_stamp(probe)
+        camera_pub.publish(matrices_to_pose_array(W, "camera_color_optical_frame", stamp))
+        robot_pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+
+    wait_joint_states(graph, node)
+    deadline = time.monotonic() + WAIT_S
+    while sim.scene is None:
+        assert time.monotonic() < deadline, "sim_arm never loaded the scene"
+        threading.Event().wait(0.01)
+    camera = probe.create_timer(0.1, perceive)
+    future, done = call(client)
+    assert done.wait(60.0)
+    camera.cancel()
+    answer = future.result()
+    report = reports.wait_for(lambda v: True, "a report")
+    result = results.wait_for(lambda v: True, "a pick result")
+    assert result["stamp"] == report["stamp"]
+    assert report["outcome"] == result["outcome"]
+    assert answer.success == (result["success"] == "true")
+    assert answer.message.startswith(f"{result['outcome']}: {result['message']}")
+    for key, label in (("image_to_trajectory", "image → trajectory"),
+                       ("trajectory_to_robot", "trajectory → robot frame"),
+                       ("ik_timing", "IK + timing"), ("execution", "execution"),
+                       ("judge", "judge")):
+        assert math.isfinite(float(report[f"{key}_ms"])), key
+        assert float(report[f"{key}_ms"]) >= 0, key
+        assert label in answer.message
+    # With no lag the arm's path is the streamed one: no further from the plan than the
+    # setpoints are (the streamer's own figure).
+    assert float(result["max_deviation_m"]) <= float(report["planned_deviation_m"]) + 1e-9
+
+    # The reference: the core judge on the hook path of the joint states the arm published
+    # from leaving home to the end of the motion (it then went back to home).
+    q = np.array(states.items)
+    away = np.flatnonzero(np.abs(q - sim.home).max(axis=1) > 1e-12)
+    assert len(away) > 100 and np.allclose(q[-1], sim.home)
+    path = robot.fk_batch(q[away[0] - 1:away[-1] + 1])
+    verdict = judge_pick(resolve_shoe("pump_000"), T_W_shoe, path, load_hook(),
+                         load_judge_config())
+    assert result["outcome"] == verdict.outcome.value
+    assert result["success"] == ("true" if verdict.success else "false")
