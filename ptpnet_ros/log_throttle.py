@@ -36,6 +36,8 @@ class ThrottledLog:
         """Count one event of ``key``; log ``message`` unless a line for ``key`` went out less
         than ``period_s`` ago.
 
+        :param level: ``"warning"``, ``"error"`` or ``"info"``.
+
         :returns: whether a line was logged.
         """
         self.counts[key] += 1
@@ -47,6 +49,14 @@ class ThrottledLog:
             return False
         suppressed = self._unlogged.pop(key, 0)
         suffix = f" ({suppressed} more like it since the last report)" if suppressed else ""
-        getattr(self._logger, level)(f"{message}{suffix}")
+        text = f"{message}{suffix}"
+        # One call site per severity: rclpy remembers the severity of each call site and
+        # raises if one line logs at two severities.
+        if level == "error":
+            self._logger.error(text)
+        elif level == "info":
+            self._logger.info(text)
+        else:
+            self._logger.warning(text)
         self._last_logged[key] = now
         return True

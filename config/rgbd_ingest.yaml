@@ -1,0 +1,11 @@
+# rgbd_ingest (ptpnet_ros.rgbd_ingest.IngestConfig): RealSense colour + aligned depth + camera
+# info -> checked grayscale, depth in metres and camera info under /ptpnet/rgbd/.
+# Use: ros2 run ptpnet_ros rgbd_ingest --ros-args --params-file config/rgbd_ingest.yaml
+# Every value is a declared, read-only ROS parameter; doubles need a decimal point.
+rgbd_ingest:
+  ros__parameters:
+    depth_scale: 0.001      # metres per 16UC1 unit (D400 series: millimetres)
+    log_period_s: 2.0       # at most one log line per kind of dropped frame per period
+    sync:
+      slop_s: 0.015         # colour/depth/info of one frameset within 15 ms; sets are ~33 ms apart
+      queue_size: 10        # messages held per stream while waiting for partners

@@ -1,0 +1,21 @@
+# sim_camera (ptpnet_ros.sim_camera.SimCameraConfig): a simulated D435 publishing the three
+# realsense2_camera topics, and the scene on /sim/scene. Service ~/reset draws a new scene.
+sim_camera:
+  ros__parameters:
+    fps: 30.0
+    # Evaluation shoes only: the held-out instances and the held-out family of
+    # config/dataset.yaml's default splits, and the real scans.
+    shoes: [high_heel_100, pump_100, sneaker_100, boot_100, loafer_100, high_heel_101,
+            pump_101, sneaker_101, oxford_000, oxford_001, oxford_002, oxford_003,
+            11pro_SL_TRX_FG, adizero_F50_TRX_FG_LEA]
+    seed: 0
+    distractors: 0
+    workspace_x: [0.35, 0.65]   # metres, base_link
+    workspace_y: [-0.2, 0.2]
+    image_scale: 1.0            # fraction of config/camera.yaml's 640x480
+    depth_noise: true
+    depth_scale: 0.001          # metres per 16UC1 unit
+    frame_id: camera_color_optical_frame
+    calibration_path: ""        # empty: config/calibration.yaml
+    camera_path: ""             # empty: config/camera.yaml
+    render_threads: 1

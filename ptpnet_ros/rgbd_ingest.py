@@ -1,0 +1,209 @@
+"""``rgbd_ingest``: RealSense colour + aligned depth + camera info in, one checked, time-paired
+grayscale / depth-in-metres / camera-info triple out, all three with the colour image's stamp.
+
+In:  ``/camera/camera/color/image_raw`` (rgb8/bgr8),
+     ``/camera/camera/aligned_depth_to_color/image_raw`` (16UC1 raw units × ``depth_scale``, or
+     32FC1 metres), ``/camera/camera/color/camera_info``.
+Out: ``/ptpnet/rgbd/gray`` (mono8), ``/ptpnet/rgbd/depth`` (32FC1 metres, 0 = no reading),
+     ``/ptpnet/rgbd/camera_info``.
+
+A frame that cannot be used (wrong encoding, sizes that differ, depth not aligned to colour,
+camera info that is no pinhole, depth with no reading at all, a partner that never came) is
+dropped with a throttled log line naming the reason; the node keeps serving. NaN/inf depth
+readings become 0 ("no reading") and are counted in a throttled warning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from ptpnet_core.camera import PinholeCamera
+from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_ros import qos
+from ptpnet_ros.conversions import (
+    ConversionError,
+    camera_info_to_camera,
+    copy_stamp,
+    restamp_camera_info,
+    stamp_to_ns,
+)
+from ptpnet_ros.image_conversion import (
+    ImageConversionError,
+    depth_to_metres,
+    image_to_msg,
+    msg_to_image,
+    to_gray,
+)
+from ptpnet_ros.log_throttle import ThrottledLog
+from ptpnet_ros.params import declare_config
+from ptpnet_ros.spin import run_node
+from ptpnet_ros.sync import ApproximateTimeSync, SyncConfig, SyncResult
+
+NODE_NAME = "rgbd_ingest"
+COLOUR_ENCODINGS = ("rgb8", "bgr8")
+DEPTH_ENCODINGS = ("16UC1", "32FC1")
+STREAMS = ("color", "depth", "camera_info")
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    """Parameters of ``rgbd_ingest`` (defaults in ``config/rgbd_ingest.yaml``).
+
+    :raises ConfigError: naming the field.
+    """
+
+    depth_scale: float = field(default=0.001, metadata={
+        "description": "metres per raw unit of a 16UC1 depth image (D400: 0.001); 32FC1 depth "
+                       "is metres already",
+        "range": (1e-6, 1.0)})
+    log_period_s: float = field(default=2.0, metadata={
+        "description": "shortest time between two log lines about one kind of dropped frame, "
+                       "seconds",
+        "range": (0.0, 3600.0)})
+    sync: SyncConfig = field(default_factory=SyncConfig)
+
+    def __post_init__(self) -> None:
+        if not 1e-6 <= self.depth_scale <= 1.0:
+            raise ConfigError(f"depth_scale must be in [1e-6, 1] metres per unit, got "
+                              f"{self.depth_scale!r}")
+        if not 0.0 <= self.log_period_s <= 3600.0:
+            raise ConfigError(f"log_period_s must be in [0, 3600] s, got {self.log_period_s!r}")
+
+
+class FrameError(PtpnetError, ValueError):
+    """One RGB-D frame cannot be used; ``reason`` is a short key for counting and throttling."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class IngestedFrame:
+    """One checked frame.
+
+    :param gray: (H, W) uint8 grayscale of the colour image.
+    :param depth_m: (H, W) float32 metres aligned to it, 0 = no reading.
+    :param camera: the intrinsics from camera info.
+    :param non_finite: depth pixels that were NaN/inf and became 0.
+    """
+
+    gray: np.ndarray
+    depth_m: np.ndarray
+    camera: PinholeCamera
+    non_finite: int
+
+
+def ingest_frame(color: Image, depth: Image, info: CameraInfo,
+                 depth_scale: float) -> IngestedFrame:
+    """Check and convert one colour/depth/camera-info triple.
+
+    :raises FrameError: with ``reason`` ``encoding``, ``malformed``, ``frame_id``, ``size``,
+        ``camera_info`` or ``empty_depth`` and a message naming the values.
+    """
+    try:
+        rgb = msg_to_image(color, COLOUR_ENCODINGS)
+    except ImageConversionError as exc:
+        reason = "encoding" if color.encoding not in COLOUR_ENCODINGS else "malformed"
+        raise FrameError(reason, f"colour image rejected: {exc}") from None
+    try:
+        raw = msg_to_image(depth, DEPTH_ENCODINGS)
+    except ImageConversionError as exc:
+        reason = "encoding" if depth.encoding not in DEPTH_ENCODINGS else "malformed"
+        raise FrameError(reason, f"depth image rejected: {exc}") from None
+    frame = color.header.frame_id
+    if depth.header.frame_id != frame:
+        raise FrameError("frame_id", f"depth is in frame '{depth.header.frame_id}' but colour "
+                                     f"in '{frame}': depth must be aligned to colour "
+                                     "(realsense2_camera: align_depth.enable:=true)")
+    if raw.shape[:2] != rgb.shape[:2]:
+        raise FrameError("size", f"depth image is {raw.shape[0]}x{raw.shape[1]} but colour "
+                                 f"{rgb.shape[0]}x{rgb.shape[1]} (rows x columns); aligned "
+                                 "depth has the colour image's size")
+    try:
+        camera = camera_info_to_camera(info)
+    except ConversionError as exc:
+        raise FrameError("camera_info", str(exc)) from None
+    if (camera.height, camera.width) != rgb.shape[:2]:
+        raise FrameError("size", f"camera_info is {camera.height}x{camera.width} but the "
+                                 f"images are {rgb.shape[0]}x{rgb.shape[1]} (rows x columns)")
+    non_finite = int(np.count_nonzero(~np.isfinite(raw))) if raw.dtype.kind == "f" else 0
+    depth_m = depth_to_metres(raw, depth.encoding, depth_scale)
+    if not depth_m.any():
+        raise FrameError("empty_depth", f"depth image {depth.encoding} has no valid reading "
+                                        "(all zero, NaN or inf)")
+    return IngestedFrame(gray=to_gray(rgb, color.encoding), depth_m=depth_m, camera=camera,
+                         non_finite=non_finite)
+
+
+class RgbdIngestNode(Node):
+    """See the module docstring. ``**kwargs`` go to ``rclpy.node.Node`` (context, overrides)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.config: IngestConfig = declare_config(self, IngestConfig)
+        self.sync = ApproximateTimeSync(STREAMS, self.config.sync)
+        self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
+        self.frames_out = 0
+        self.pub_gray = qos.create_publisher(self, Image, "/ptpnet/rgbd/gray", qos.IMAGE)
+        self.pub_depth = qos.create_publisher(self, Image, "/ptpnet/rgbd/depth", qos.IMAGE)
+        self.pub_info = qos.create_publisher(self, CameraInfo, "/ptpnet/rgbd/camera_info",
+                                             qos.IMAGE)
+        # All three subscriptions are in the node's default mutually exclusive callback group,
+        # so the synchroniser (not thread-safe) is only ever entered by one callback at a time.
+        self.subs = [
+            qos.create_subscription(self, Image, "/camera/camera/color/image_raw",
+                                    lambda m: self._on_message("color", m),
+                                    qos.CAMERA_SUBSCRIPTION),
+            qos.create_subscription(self, Image,
+                                    "/camera/camera/aligned_depth_to_color/image_raw",
+                                    lambda m: self._on_message("depth", m),
+                                    qos.CAMERA_SUBSCRIPTION),
+            qos.create_subscription(self, CameraInfo, "/camera/camera/color/camera_info",
+                                    lambda m: self._on_message("camera_info", m),
+                                    qos.CAMERA_SUBSCRIPTION),
+        ]
+        self.get_logger().info(
+            f"pairing colour, depth and camera info within {self.config.sync.slop_s * 1e3:.1f} "
+            f"ms; depth scale {self.config.depth_scale} m/unit")
+
+    def _on_message(self, stream: str, msg: Image | CameraInfo) -> None:
+        result = self.sync.add(stream, stamp_to_ns(msg.header.stamp), msg)
+        self._log_dropped(result)
+        if result.group is not None:
+            self._publish(result.group)
+
+    def _log_dropped(self, result: SyncResult) -> None:
+        for d in result.dropped:
+            # The colour image is the frame; its partners' drops follow from it.
+            if d.stream == "color" or d.reason in ("late", "duplicate"):
+                self.log.report(f"sync_{d.reason}", f"frame dropped: {d.describe()}")
+
+    def _publish(self, group: dict) -> None:
+        color, depth, info = group["color"], group["depth"], group["camera_info"]
+        try:
+            frame = ingest_frame(color, depth, info, self.config.depth_scale)
+        except FrameError as exc:
+            self.log.report(exc.reason, f"frame dropped: {exc}", level="error")
+            return
+        if frame.non_finite:
+            self.log.report("non_finite", f"{frame.non_finite} NaN/inf depth readings set to 0 "
+                                          "(no reading)")
+        stamp, frame_id = color.header.stamp, color.header.frame_id
+        self.pub_gray.publish(image_to_msg(frame.gray, "mono8", copy_stamp(stamp), frame_id))
+        self.pub_depth.publish(image_to_msg(frame.depth_m, "32FC1", copy_stamp(stamp),
+                                            frame_id))
+        self.pub_info.publish(restamp_camera_info(info, stamp, frame_id))
+        self.frames_out += 1
+
+
+def main(args=None) -> int:
+    return run_node(RgbdIngestNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
