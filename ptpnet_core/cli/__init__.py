@@ -13,8 +13,8 @@ import sys
 
 from ptpnet_core.errors import PtpnetError
 
-VERB_MODULES = ("shoes", "render", "capture", "plan", "dataset", "judge", "experiments", "bench",
-                "demo")
+VERB_MODULES = ("shoes", "render", "capture", "plan", "dataset", "train", "eval", "judge",
+                "experiments", "bench", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,38 @@
+# Offline evaluation (ptpnet_core.evaluate.EvalConfig, `ptpnet eval`). File names are relative
+# to this folder; metres and pixels.
+
+# Splits and expert trajectories: from this dataset's manifest when it exists (the plans the
+# network trained on), else from dataset_config (its splits, planner and seeds).
+dataset: data/ptpnet
+dataset_config: dataset.yaml
+
+# The cell: the camera (intrinsics and D435 depth model), its pose over the table (W =
+# base_link, table top z = 0), the judge's tolerances and the hook.
+camera: camera.yaml
+calibration: calibration.yaml
+judge: judge.yaml
+hook: hook.yaml
+
+# Rendered resolution (the dataset's; the camera's intrinsics are scaled to it).
+width: 320
+height: 240
+depth_noise: true
+
+# Placement (the paper: anywhere in the image, fully visible, 40-100 cm from the camera): the
+# shoe stands upright at a random yaw where the ray through a random pixel meets the table,
+# redrawn until its origin's depth is in range and every vertex is margin_px inside the image.
+min_depth_m: 0.4
+max_depth_m: 1.0
+margin_px: 2.0
+max_placement_tries: 2000
+
+# Scene around the shoe: random material, table and light, up to this many distractors (any
+# that could hide part of the shoe are left out).
+max_distractors: 2
+table_size_m: [2.4, 2.4]
+table_resolution_m: 0.003
+
+mask_threshold: 0.5          # UNet probability above which a pixel is shoe
+max_reach_m: 3.0             # predicted waypoints beyond this from the camera are not executed
+judge_expert: true           # also judge the expert trajectory at each pose, as a reference
+device: cpu

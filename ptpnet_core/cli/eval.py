@@ -1,0 +1,72 @@
+"""``ptpnet eval``: the learned pipeline in simulation on held-out, training or scanned shoes,
+judged trial by trial (``ptpnet_core.evaluate``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ptpnet_core.cli.output import print_json, print_table
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "eval", help="evaluate a trained model in simulation",
+        description="Place a shoe anywhere in the camera's view 40-100 cm away, render it with "
+                    "the D435 model, segment it (UNet or --gt-mask), predict the trajectory, "
+                    "execute it in the robot frame and judge the pick; repeated --n times. "
+                    "Prints the success rate with its Wilson 95 % interval, per shoe and "
+                    "family, the judge's outcomes, the UNet's IoU and the errors against the "
+                    "expert's trajectory.")
+    p.add_argument("--model", type=Path, required=True, metavar="DIR",
+                   help="PtPNet model folder holding model.pt (or a checkpoint file)")
+    p.add_argument("--shoes", choices=("held-out", "train", "scans"), default="held-out",
+                   help="which shoes (default held-out: the held-out instances and family)")
+    p.add_argument("--unet", type=Path, default=None, metavar="DIR",
+                   help="UNet model folder (default models/unet)")
+    p.add_argument("--n", type=int, default=50, metavar="N", help="trials (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the trials (default 0)")
+    p.add_argument("--gt-mask", action="store_true",
+                   help="use the rendered ground-truth mask instead of the UNet")
+    p.add_argument("--config", type=Path, default=None, metavar="YAML",
+                   help="evaluation settings (default config/eval.yaml)")
+    p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.set_defaults(func=run)
+
+
+def _fmt_rate(r: dict) -> str:
+    lo, hi = r["ci95"]
+    return f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['n']}, 95% CI " \
+           f"{100 * lo:.0f}-{100 * hi:.0f}%)"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ptpnet_core.errors import ConfigError
+    from ptpnet_core.evaluate import evaluate, load_eval_config
+    from ptpnet_core.paths import models_dir
+
+    if args.n < 1:
+        raise ConfigError(f"--n must be >= 1, got {args.n}")
+    overrides = {"device": args.device} if args.device else {}
+    config = load_eval_config(args.config, **overrides)
+    unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
+    figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
+                       config=config, gt_mask=args.gt_mask)
+    if args.json:
+        print_json(figures)
+        return 0
+    print(f"{args.shoes}: success {_fmt_rate(figures)}")
+    print_table([{"shoe": name, "family": r["family"], "success": _fmt_rate(r)}
+                 for name, r in figures["per_shoe"].items()])
+    print_table([{"outcome": k, "trials": v} for k, v in figures["outcomes"].items() if v])
+    t, r = figures["translation_error_mm"], figures["rotation_error_deg"]
+    if t["n"]:
+        print(f"error against the expert: translation {t['mean']:.1f} mm mean, "
+              f"{t['median']:.1f} mm median; rotation {r['mean']:.1f} deg mean, "
+              f"{r['median']:.1f} deg median")
+    if figures["unet_iou"] is not None:
+        print(f"UNet IoU {figures['unet_iou']:.3f}")
+    if figures["expert"] is not None:
+        print(f"expert trajectory at the same poses: {_fmt_rate(figures['expert'])}")
+    return 0

@@ -1,0 +1,684 @@
+"""Offline evaluation (``ptpnet eval``): the whole learned pipeline in simulation, judged.
+
+Each trial (after the paper's Experiment 2, "anywhere in the image, fully visible", and its
+working band of 40–100 cm):
+
+1. a shoe of the chosen set: ``held-out`` (the split's held-out instances and the held-out
+   family), ``train`` or ``scans`` (the real scans, ``catalog.scan_names()``); trial i takes
+   shoe ``i mod len(set)``, so shoes are evaluated equally often;
+2. a placement (:func:`sample_placement`): upright on the table at a random yaw, its origin
+   where the ray through a uniformly random pixel meets the table, redrawn until the origin's
+   depth lies in ``[min_depth_m, max_depth_m]`` and every mesh vertex projects ``margin_px``
+   inside the image;
+3. a random scene around it (shoe material, table, light, up to ``max_distractors`` objects;
+   any that could hide part of the shoe are left out) rendered through the cell's camera
+   (``calibration.yaml``'s ``T_base_camera``, W = base_link, the table top z = 0) with the
+   D435 depth model;
+4. the UNet's mask (or the rendered ground-truth mask with ``gt_mask``) → PtPNet → 9 poses of
+   E in the camera frame → W by ``T_W_camera`` → ``judge.densify_waypoints`` →
+   ``judge.judge_pick``;
+5. the errors of the prediction against the expert's trajectory for the same shoe and pose
+   (the expert plan in S mapped by ``T_camera_shoe``): per waypoint, the translation distance
+   and the rotation angle; and, as a reference, the expert trajectory itself judged at the
+   same pose (``judge_expert``).
+
+Expert trajectories come from the dataset's manifest where it has the shoe (the very plan the
+network was trained on), else they are planned with the dataset config's planner and the seed
+the dataset would give that shoe. Shoes, plans and signed-distance grids are cached per shoe
+within a run.
+
+The figures (:func:`summarise`): ``success_rate`` with its Wilson 95 % interval ``ci95``,
+``n``, ``successes``, ``per_shoe``, ``per_family``, ``outcomes`` (counts per judge outcome; a
+trial whose prediction fails outright, e.g. an empty mask, counts as ``bad_input``),
+``unet_iou`` (mean mask IoU against the rendered mask; None with ``gt_mask``),
+``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
+trials), ``expert`` (the reference) and per-trial records.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from ptpnet_core import se3
+from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
+
+SHOE_SETS = ("held-out", "train", "scans")
+#: z of the two-sided 95 % normal quantile.
+Z95 = 1.959963984540054
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default).
+
+    :param successes: k, 0 ≤ k ≤ n.
+    :param n: trials, ≥ 1.
+    :returns: ``(low, high)`` in [0, 1], containing ``k / n``.
+    :raises ConfigError: for n < 1 or k outside [0, n].
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ConfigError(f"a Wilson interval needs n >= 1 trials, got {n!r}")
+    if not 0 <= successes <= n:
+        raise ConfigError(f"successes must lie in [0, n={n}], got {successes!r}")
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    # Rounding can put an end a hair past p at k = 0 or k = n; the interval must contain p.
+    return min(max(0.0, centre - half), p), max(min(1.0, centre + half), p)
+
+
+def pose_errors(T_pred: np.ndarray, T_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pose errors between two sets of poses in one frame.
+
+    :param T_pred: ``(..., 4, 4)`` predicted poses (rotations proper).
+    :param T_true: same shape, the reference.
+    :returns: translation distances ``‖t̂ − t‖`` in metres and rotation angles of ``R̂ᵀR`` in
+        radians, each of shape ``(...)``.
+    :raises GeometryError: on mismatched or non-4×4 shapes.
+    """
+    T_pred, T_true = np.asarray(T_pred, dtype=np.float64), np.asarray(T_true, dtype=np.float64)
+    if T_pred.shape != T_true.shape or T_pred.shape[-2:] != (4, 4):
+        raise GeometryError(f"pose arrays must be the same (..., 4, 4) shape, got "
+                            f"{T_pred.shape} and {T_true.shape}")
+    dt = np.linalg.norm(T_pred[..., :3, 3] - T_true[..., :3, 3], axis=-1)
+    R_rel = np.swapaxes(T_pred[..., :3, :3], -1, -2) @ T_true[..., :3, :3]
+    return dt, se3.rotation_angle(R_rel)
+
+
+def mask_iou(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """Intersection over union of boolean masks ``(..., H, W)`` → ``(...)``; 1 where both are
+    empty (nothing to find, nothing found).
+
+    :raises GeometryError: on mismatched shapes.
+    """
+    pred, true = np.asarray(pred, dtype=bool), np.asarray(true, dtype=bool)
+    if pred.shape != true.shape or pred.ndim < 2:
+        raise GeometryError(f"masks must be the same (..., H, W) shape, got {pred.shape} and "
+                            f"{true.shape}")
+    inter = (pred & true).sum(axis=(-1, -2))
+    union = (pred | true).sum(axis=(-1, -2))
+    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration
+
+
+def _num(name: str, value, low: float, high: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or not low <= value <= high:
+        raise ConfigError(f"eval.{name} must be a number in [{low}, {high}], got {value!r}")
+    return float(value)
+
+
+def _int(name: str, value, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ConfigError(f"eval.{name} must be an integer in [{low}, {high}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How trials are made and judged (defaults in ``config/eval.yaml``). File names are
+    relative to ``base_dir`` (default the config directory); metres, pixels.
+
+    :param dataset: a dataset folder whose manifest gives the splits and the expert
+        trajectories, or None (then both come from ``dataset_config``); a folder without a
+        manifest counts as None.
+    :param dataset_config: the dataset settings: splits, planner and seed of the expert plans.
+    :param camera: intrinsics and D435 depth model.
+    :param calibration: ``T_base_camera`` of the cell (the camera's pose over the table).
+    :param judge: the success judge's tolerances (its ``judge:`` section).
+    :param hook: the hook.
+    :param width: rendered image width, pixels (the camera's intrinsics are scaled to it).
+    :param height: rendered image height, pixels.
+    :param depth_noise: apply the D435 depth model.
+    :param min_depth_m: nearest depth of the shoe's origin in the camera frame.
+    :param max_depth_m: farthest depth.
+    :param margin_px: every shoe vertex projects at least this far inside the image.
+    :param max_placement_tries: placements drawn before giving up on a shoe.
+    :param max_distractors: each scene has 0 … this many distractor objects.
+    :param table_size_m: (x, y) size of the table top around the shoe.
+    :param table_resolution_m: table texture texel.
+    :param mask_threshold: UNet probability above which a pixel is shoe.
+    :param max_reach_m: a predicted waypoint farther than this from the camera is not executed
+        (the trial is ``bad_input``): nothing in the cell is that far.
+    :param judge_expert: also judge the expert trajectory at each trial's pose.
+    :param device: ``"cpu"`` or ``"cuda"`` for the networks.
+    :param base_dir: where the file names above are looked up (None: the config directory).
+    :raises ConfigError: naming the bad field.
+    """
+
+    dataset: str | None = "data/ptpnet"
+    dataset_config: str = "dataset.yaml"
+    camera: str = "camera.yaml"
+    calibration: str = "calibration.yaml"
+    judge: str = "judge.yaml"
+    hook: str = "hook.yaml"
+    width: int = 320
+    height: int = 240
+    depth_noise: bool = True
+    min_depth_m: float = 0.4
+    max_depth_m: float = 1.0
+    margin_px: float = 2.0
+    max_placement_tries: int = 2000
+    max_distractors: int = 2
+    table_size_m: tuple[float, float] = (2.4, 2.4)
+    table_resolution_m: float = 0.003
+    mask_threshold: float = 0.5
+    max_reach_m: float = 3.0
+    judge_expert: bool = True
+    device: str = "cpu"
+    base_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.dataset is not None and (not isinstance(self.dataset, (str, os.PathLike))
+                                         or not str(self.dataset)):
+            raise ConfigError(f"eval.dataset must be a folder or null, got {self.dataset!r}")
+        if self.dataset is not None:
+            object.__setattr__(self, "dataset", str(self.dataset))
+        for name in ("dataset_config", "camera", "calibration", "judge", "hook"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise ConfigError(f"eval.{name} must be a file name, got {value!r}")
+        _int("width", self.width, 16, 4096)
+        _int("height", self.height, 16, 4096)
+        for name in ("depth_noise", "judge_expert"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"eval.{name} must be true or false, got "
+                                  f"{getattr(self, name)!r}")
+        _num("min_depth_m", self.min_depth_m, 0.05, 10.0)
+        _num("max_depth_m", self.max_depth_m, 0.05, 10.0)
+        if self.min_depth_m >= self.max_depth_m:
+            raise ConfigError(f"eval.min_depth_m ({self.min_depth_m}) must be below "
+                              f"eval.max_depth_m ({self.max_depth_m})")
+        _num("margin_px", self.margin_px, 0.0, 1000.0)
+        _int("max_placement_tries", self.max_placement_tries, 1, 10**7)
+        _int("max_distractors", self.max_distractors, 0, 10)
+        try:
+            size = tuple(float(s) for s in self.table_size_m)
+        except (TypeError, ValueError):
+            raise ConfigError(f"eval.table_size_m must be two lengths, got "
+                              f"{self.table_size_m!r}") from None
+        if len(size) != 2 or not all(0.1 <= s <= 10 for s in size):
+            raise ConfigError(f"eval.table_size_m must be two lengths in [0.1, 10] m, got "
+                              f"{self.table_size_m!r}")
+        object.__setattr__(self, "table_size_m", size)
+        _num("table_resolution_m", self.table_resolution_m, 1e-4, 0.05)
+        _num("mask_threshold", self.mask_threshold, 1e-6, 1 - 1e-6)
+        _num("max_reach_m", self.max_reach_m, 0.1, 100.0)
+        if not isinstance(self.device, str) or not self.device:
+            raise ConfigError(f"eval.device must be 'cpu' or 'cuda', got {self.device!r}")
+
+    @classmethod
+    def from_dict(cls, data: dict, base_dir: str | Path | None = None) -> EvalConfig:
+        """:raises ConfigError: on an unknown key or a bad value."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"eval config must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)} - {"base_dir"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"eval config has unknown keys {unknown}; expected some of "
+                              f"{sorted(known)}")
+        return cls(**data, base_dir=None if base_dir is None else str(base_dir))
+
+
+def load_eval_config(path: str | Path | None = None, **overrides) -> EvalConfig:
+    """Read ``config/eval.yaml`` (or ``path``); file names in it are relative to its folder.
+
+    :param overrides: fields to replace (validated like the file's).
+    :raises ConfigError: if the file is missing, not YAML or holds a bad value.
+    """
+    import yaml
+
+    if path is None:
+        from ptpnet_core.paths import config_dir
+
+        path = config_dir() / "eval.yaml"
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read eval config {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"eval config {path} is not valid YAML: {exc}") from exc
+    config = EvalConfig.from_dict(data or {}, base_dir=path.parent)
+    return replace(config, **overrides) if overrides else config
+
+
+@dataclass(frozen=True, eq=False)
+class EvalSetup:
+    """What the files of an ``EvalConfig`` hold, loaded once.
+
+    :param camera: intrinsics at the rendered resolution.
+    :param depth_noise: the D435 model, or None.
+    :param T_W_camera: (4, 4) camera pose in W (base_link; the table top is z = 0).
+    :param judge: the judge's tolerances.
+    :param hook: the hook.
+    :param dataset_config: splits, planner and seed.
+    :param manifest: the dataset's manifest, or None.
+    :param splits: shoe names per split.
+    """
+
+    camera: object
+    depth_noise: object | None
+    T_W_camera: np.ndarray
+    judge: object
+    hook: object
+    dataset_config: object
+    manifest: object | None
+    splits: dict[str, list[str]]
+
+
+def load_setup(config: EvalConfig) -> EvalSetup:
+    """Load the camera, calibration, judge, hook, dataset config and manifest of ``config``.
+
+    :raises ConfigError: when a file is missing or bad.
+    :raises ShoeFormatError: when ``config.dataset`` holds a malformed manifest.
+    """
+    from ptpnet_core.camera import PinholeCamera
+    from ptpnet_core.dataset import MANIFEST_NAME, load_dataset_config, load_manifest
+    from ptpnet_core.depth_model import DepthNoiseModel
+    from ptpnet_core.hook import load_hook
+    from ptpnet_core.judge import load_judge_config
+    from ptpnet_core.kinematics import load_calibration
+    from ptpnet_core.paths import config_dir
+    from ptpnet_core.splits import make_splits
+
+    base = Path(config.base_dir) if config.base_dir is not None else config_dir()
+    camera_file = base / config.camera
+    camera = PinholeCamera.from_yaml(camera_file)
+    if abs(config.width / config.height - camera.width / camera.height) > 0.02:
+        raise ConfigError(f"eval size {config.width}x{config.height} does not keep the camera's "
+                          f"aspect ratio ({camera.width}x{camera.height})")
+    camera = camera.resized(config.width, config.height)
+    noise = DepthNoiseModel.from_yaml(camera_file) if config.depth_noise else None
+    dataset_config = load_dataset_config(base / config.dataset_config)
+    manifest = None
+    if config.dataset is not None and (Path(config.dataset) / MANIFEST_NAME).is_file():
+        manifest = load_manifest(config.dataset)
+    splits = manifest.splits if manifest is not None \
+        else make_splits(dataset_config.splits).to_dict()
+    return EvalSetup(camera=camera, depth_noise=noise,
+                     T_W_camera=load_calibration(base / config.calibration),
+                     judge=load_judge_config(base / config.judge),
+                     hook=load_hook(base / config.hook), dataset_config=dataset_config,
+                     manifest=manifest, splits={k: list(v) for k, v in splits.items()})
+
+
+def shoe_set(name: str, setup: EvalSetup) -> list[str]:
+    """The shoe names of set ``name`` (``SHOE_SETS``).
+
+    :raises ConfigError: for an unknown set, or a set without shoes.
+    """
+    from ptpnet_core.catalog import scan_names
+
+    if name == "held-out":
+        names = setup.splits.get("held_out_instances", []) + setup.splits.get("held_out_family",
+                                                                              [])
+    elif name == "train":
+        names = list(setup.splits.get("train", []))
+    elif name == "scans":
+        names = scan_names()
+    else:
+        raise ConfigError(f"unknown shoe set {name!r}; expected one of {list(SHOE_SETS)}")
+    if not names:
+        raise ConfigError(f"shoe set {name!r} has no shoes"
+                          + (" (no real scans found; see paths.scans_dir)" if name == "scans"
+                             else ""))
+    return names
+
+
+# ---------------------------------------------------------------------------------------------
+# Trials
+
+
+def sample_placement(points_S: np.ndarray, camera, T_W_camera: np.ndarray,
+                     rng: np.random.Generator, config: EvalConfig) -> np.ndarray:
+    """A random upright pose of a shoe fully inside the camera's view (module docstring, 2).
+
+    :param points_S: ``(P, 3)`` points of the shoe in S (its mesh vertices), metres.
+    :param camera: the ``PinholeCamera`` of the rendered images.
+    :param T_W_camera: (4, 4) camera pose in W; the table top is W's z = 0.
+    :returns: (4, 4) ``T_W_shoe``: a yaw about W's z and a point on the table.
+    :raises GeometryError: if no placement was found in ``config.max_placement_tries`` draws.
+    """
+    from ptpnet_core.render import upright_pose
+
+    points_S = np.asarray(points_S, dtype=np.float64)
+    T_camera_W = se3.invert(T_W_camera)
+    K_inv = np.linalg.inv(camera.K)
+    origin_W = T_W_camera[:3, 3]
+    margin = config.margin_px
+    for _ in range(config.max_placement_tries):
+        u, v = rng.uniform(0, camera.width), rng.uniform(0, camera.height)
+        yaw = rng.uniform(-np.pi, np.pi)
+        # Pixel centres are at integers (OpenCV), so the image spans [-0.5, size - 0.5].
+        ray_W = T_W_camera[:3, :3] @ (K_inv @ np.array([u - 0.5, v - 0.5, 1.0]))
+        if ray_W[2] >= -1e-9:
+            continue  # the ray never reaches the table
+        hit = origin_W - origin_W[2] / ray_W[2] * ray_W
+        T_W_shoe = upright_pose(yaw, hit[0], hit[1])
+        T_camera_shoe = T_camera_W @ T_W_shoe
+        if not config.min_depth_m <= T_camera_shoe[2, 3] <= config.max_depth_m:
+            continue
+        points_cam = points_S @ T_camera_shoe[:3, :3].T + T_camera_shoe[:3, 3]
+        if points_cam[:, 2].min() <= 0.05:
+            continue
+        uv = points_cam[:, :2] / points_cam[:, 2:] * [camera.fx, camera.fy] + [camera.cx,
+                                                                               camera.cy]
+        inside = (uv[:, 0] >= margin - 0.5) & (uv[:, 0] <= camera.width - 0.5 - margin) \
+            & (uv[:, 1] >= margin - 0.5) & (uv[:, 1] <= camera.height - 0.5 - margin)
+        if inside.all():
+            return T_W_shoe
+    raise GeometryError(f"no placement with the whole shoe in view and its origin "
+                        f"{config.min_depth_m}–{config.max_depth_m} m from the camera in "
+                        f"{config.max_placement_tries} draws")
+
+
+def _image_box(points_cam: np.ndarray, camera) -> tuple[np.ndarray, float, float]:
+    """Pixel bounding box ``[u0, v0, u1, v1]`` and the depth range of points in front."""
+    front = points_cam[points_cam[:, 2] > 1e-3]
+    if len(front) == 0:
+        return np.array([np.inf, np.inf, -np.inf, -np.inf]), np.inf, np.inf
+    uv = front[:, :2] / front[:, 2:] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+    return (np.concatenate([uv.min(axis=0), uv.max(axis=0)]), float(front[:, 2].min()),
+            float(front[:, 2].max()))
+
+
+def _unoccluding(distractors, shoe_points_S, T_camera_L, T_L_shoe, camera) -> tuple:
+    """The distractors that cannot hide any of the shoe: those whose image box misses the
+    shoe's, or that lie wholly behind it."""
+    shoe_cam = se3.transform_points(T_camera_L @ T_L_shoe, shoe_points_S)
+    shoe_box, _, shoe_far = _image_box(shoe_cam, camera)
+    kept = []
+    for d in distractors:
+        box, near, _ = _image_box(se3.transform_points(T_camera_L @ d.T_W_object,
+                                                       d.mesh.vertices), camera)
+        overlaps = box[0] <= shoe_box[2] and shoe_box[0] <= box[2] \
+            and box[1] <= shoe_box[3] and shoe_box[1] <= box[3]
+        if not overlaps or near > shoe_far:
+            kept.append(d)
+    return tuple(kept)
+
+
+def dataset_plan_seed(dataset_seed: int, name: str) -> int:
+    """The expert-plan seed ``dataset.generate_shoe`` gives shoe ``name`` (first of the three
+    child sequences of its seed sequence)."""
+    from ptpnet_core.dataset import shoe_seed_sequence
+
+    return int(shoe_seed_sequence(dataset_seed, name).spawn(3)[0].generate_state(1)[0])
+
+
+@dataclass
+class _ShoeCache:
+    """Per-shoe state reused across a run's trials."""
+
+    shoe: object
+    sdf: object
+    expert_S: np.ndarray | None  # noqa: N815 (frame suffix, as in T_S_E)
+    plan_status: str
+
+
+def _shoe_entry(name: str, setup: EvalSetup) -> _ShoeCache:
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.expert import plan_expert, shoe_sdf
+
+    shoe = resolve_shoe(name)
+    sdf = shoe_sdf(shoe, setup.judge.sdf_voxel_m)
+    manifest = setup.manifest
+    if manifest is not None and name in manifest.shoes:
+        waypoints = np.asarray(manifest.shoes[name]["trajectory_S"], dtype=np.float64)
+        return _ShoeCache(shoe, sdf, se3.waypoints_to_matrices(waypoints, project=False),
+                          "success: from the dataset manifest")
+    config = setup.dataset_config
+    plan = plan_expert(shoe, config.planner, dataset_plan_seed(config.seed, name))
+    return _ShoeCache(shoe, sdf, plan.waypoints_S if plan.success else None,
+                      f"{plan.status}: {plan.reason}")
+
+
+#: ``trajectory_fn(frame, mask) -> (N, 4, 4) T_camera_E``: the policy under test. It gets the
+#: rendered ``render.Frame`` (a real policy reads only ``gray`` and ``depth_m``) and the mask
+#: to use; it may raise ``PtpnetError`` to give up on a frame.
+TrajectoryFn = Callable[[object, np.ndarray], np.ndarray]
+#: ``mask_fn(frame) -> (H, W) bool``: the segmenter under test.
+MaskFn = Callable[[object], np.ndarray]
+
+
+def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: Sequence[str],
+               n: int, seed: int, config: EvalConfig, setup: EvalSetup | None = None,
+               progress: bool = True) -> list[dict]:
+    """Run ``n`` trials (module docstring, 1–5) and return one record per trial.
+
+    :param mask_fn: the segmenter, or None to use the rendered ground-truth mask.
+    :param seed: trial i draws everything from ``default_rng([seed, i])``.
+    :returns: per trial: ``index``, ``shoe``, ``family``, ``T_W_shoe`` (4×4 list), ``depth_m``
+        (of the shoe's origin in the camera frame), ``success``, ``outcome``, ``message``,
+        ``iou`` (None without ``mask_fn``), ``translation_error_m`` and
+        ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
+        ``expert_outcome`` (None when not judged).
+    :raises ConfigError: for n < 1 or no shoes.
+    """
+    from tqdm import tqdm
+
+    from ptpnet_core.judge import Outcome, densify_waypoints, judge_pick
+    from ptpnet_core.render import SceneRenderer, random_scene
+
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"n must be an integer >= 1 trials, got {n!r}")
+    if not shoe_names:
+        raise ConfigError("no shoes to evaluate on")
+    setup = load_setup(config) if setup is None else setup
+    cache: dict[str, _ShoeCache] = {}
+    records = []
+    bar = tqdm(range(n), desc="eval", unit="trial", disable=not progress)
+    successes = 0
+    for i in bar:
+        name = shoe_names[i % len(shoe_names)]
+        if name not in cache:
+            cache[name] = _shoe_entry(name, setup)
+        entry = cache[name]
+        shoe = entry.shoe
+        rng = np.random.default_rng([seed, i])
+        T_W_shoe = sample_placement(shoe.mesh.vertices, setup.camera, setup.T_W_camera, rng,
+                                    config)
+        # The scene is built around the shoe (frame L: W moved to under the shoe's origin) so
+        # that the table and the distractors surround it wherever it stands.
+        T_W_L = se3.make_transform(np.eye(3), [T_W_shoe[0, 3], T_W_shoe[1, 3], 0.0])
+        T_L_shoe = se3.invert(T_W_L) @ T_W_shoe
+        T_camera_L = se3.invert(setup.T_W_camera) @ T_W_L
+        scene = random_scene(shoe, rng, T_W_shoe=T_L_shoe,
+                             distractors=int(rng.integers(config.max_distractors + 1)))
+        scene = replace(
+            scene, table_size_m=config.table_size_m,
+            table_resolution_m=config.table_resolution_m,
+            distractors=_unoccluding(scene.distractors, shoe.mesh.vertices, T_camera_L,
+                                     T_L_shoe, setup.camera))
+        frame = SceneRenderer(scene, setup.camera).render(T_camera_L, rng, setup.depth_noise)
+        record = {"index": i, "shoe": name, "family": shoe.family,
+                  "T_W_shoe": T_W_shoe.tolist(), "depth_m": float(frame.T_camera_shoe[2, 3]),
+                  "iou": None, "translation_error_m": None, "rotation_error_rad": None,
+                  "expert_outcome": None}
+        mask = frame.mask
+        if mask_fn is not None:
+            mask = np.asarray(mask_fn(frame), dtype=bool)
+            record["iou"] = float(mask_iou(mask, frame.mask))
+        try:
+            trajectory_cam = np.asarray(trajectory_fn(frame, mask), dtype=np.float64)
+            reach = float(np.linalg.norm(trajectory_cam[:, :3, 3], axis=1).max())
+            if reach > config.max_reach_m:
+                raise GeometryError(f"a predicted waypoint is {reach:.2f} m from the camera, "
+                                    f"beyond max_reach_m {config.max_reach_m} m")
+            path_W = densify_waypoints(setup.T_W_camera @ trajectory_cam, setup.hook,
+                                       setup.judge.max_step_m)
+        except PtpnetError as exc:
+            verdict_outcome, success, message = Outcome.BAD_INPUT.value, False, \
+                f"no trajectory to execute: {exc}"
+            trajectory_cam = None
+        else:
+            verdict = judge_pick(shoe, T_W_shoe, path_W, setup.hook, setup.judge,
+                                 sdf=entry.sdf)
+            verdict_outcome, success, message = verdict.outcome.value, verdict.success, \
+                verdict.message
+        record.update(success=bool(success), outcome=verdict_outcome, message=message)
+        if entry.expert_S is not None:
+            expert_cam = frame.T_camera_shoe @ entry.expert_S
+            if trajectory_cam is not None and trajectory_cam.shape == expert_cam.shape:
+                dt, dr = pose_errors(trajectory_cam, expert_cam)
+                record["translation_error_m"] = dt.tolist()
+                record["rotation_error_rad"] = dr.tolist()
+            if config.judge_expert:
+                expert_path = densify_waypoints(T_W_shoe @ entry.expert_S, setup.hook,
+                                                setup.judge.max_step_m)
+                record["expert_outcome"] = judge_pick(shoe, T_W_shoe, expert_path, setup.hook,
+                                                      setup.judge, sdf=entry.sdf).outcome.value
+        records.append(record)
+        successes += record["success"]
+        bar.set_postfix(success=f"{successes}/{i + 1}")
+    bar.close()
+    for record in records:
+        record["plan_status"] = cache[record["shoe"]].plan_status
+    return records
+
+
+def _rate(successes: int, n: int) -> dict:
+    lo, hi = wilson_interval(successes, n)
+    return {"n": n, "successes": successes, "success_rate": successes / n, "ci95": [lo, hi]}
+
+
+def _spread(values: list[float], scale: float) -> dict:
+    if not values:
+        return {"mean": None, "median": None, "n": 0}
+    a = np.asarray(values, dtype=np.float64) * scale
+    return {"mean": float(a.mean()), "median": float(np.median(a)), "n": int(a.size)}
+
+
+def summarise(records: list[dict]) -> dict:
+    """The figures of a run's trial records (module docstring).
+
+    :raises ConfigError: for no records.
+    """
+    from ptpnet_core.judge import Outcome
+
+    if not records:
+        raise ConfigError("no trials to summarise")
+    n = len(records)
+    successes = sum(r["success"] for r in records)
+    figures = _rate(successes, n)
+    groups: dict[str, dict[str, list[dict]]] = {"per_shoe": {}, "per_family": {}}
+    for r in records:
+        groups["per_shoe"].setdefault(r["shoe"], []).append(r)
+        groups["per_family"].setdefault(r["family"], []).append(r)
+    for key, by_name in groups.items():
+        figures[key] = {name: _rate(sum(r["success"] for r in rs), len(rs))
+                        for name, rs in sorted(by_name.items())}
+    for name, rs in groups["per_shoe"].items():
+        figures["per_shoe"][name]["family"] = rs[0]["family"]
+    figures["outcomes"] = {o.value: sum(r["outcome"] == o.value for r in records)
+                           for o in Outcome}
+    ious = [r["iou"] for r in records if r["iou"] is not None]
+    figures["unet_iou"] = float(np.mean(ious)) if ious else None
+    figures["translation_error_mm"] = _spread(
+        [e for r in records if r["translation_error_m"] for e in r["translation_error_m"]],
+        1000.0)
+    figures["rotation_error_deg"] = _spread(
+        [e for r in records if r["rotation_error_rad"] for e in r["rotation_error_rad"]],
+        180.0 / math.pi)
+    judged = [r for r in records if r["expert_outcome"] is not None]
+    figures["expert"] = None
+    if judged:
+        figures["expert"] = {
+            **_rate(sum(r["expert_outcome"] == Outcome.PICKED.value for r in judged),
+                    len(judged)),
+            "outcomes": {o.value: sum(r["expert_outcome"] == o.value for r in judged)
+                         for o in Outcome}}
+    figures["plans"] = {r["shoe"]: r["plan_status"] for r in records if "plan_status" in r}
+    return figures
+
+
+# ---------------------------------------------------------------------------------------------
+# The networks
+
+
+def model_path(path: str | Path, what: str) -> Path:
+    """The checkpoint file of a model folder (its ``model.pt``) or the file itself.
+
+    :raises CheckpointError: if there is none, saying what was looked for.
+    """
+    from ptpnet_core.checkpoint import CheckpointError
+
+    path = Path(path)
+    file = path / "model.pt" if path.is_dir() else path
+    if not file.is_file():
+        hint = {"unet": "train one with `ptpnet train unet` or evaluate with --gt-mask",
+                "ptpnet": "train one with `ptpnet train ptpnet`"}.get(what, "")
+        raise CheckpointError(f"no {what} model at {path} (expected a folder holding model.pt "
+                              f"or a checkpoint file){'; ' + hint if hint else ''}")
+    return file
+
+
+def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str = "held-out",
+             n: int = 100, seed: int = 0, config: EvalConfig | None = None,
+             gt_mask: bool = False, progress: bool = True) -> dict:
+    """Evaluate a trained PtPNet (with a UNet, or the ground-truth mask) in simulation.
+
+    :param ptpnet_ckpt: a PtPNet checkpoint or a model folder holding ``model.pt``.
+    :param unet_ckpt: the same for the UNet (unused, may be None, with ``gt_mask``).
+    :param shoes: the shoe set, one of ``SHOE_SETS``.
+    :param n: trials.
+    :param seed: seeds every trial.
+    :param config: how trials are made (default ``config/eval.yaml``).
+    :param gt_mask: use the rendered mask instead of the UNet's.
+    :returns: :func:`summarise`'s figures plus ``shoes`` (the set), ``shoe_names``, ``seed``,
+        ``gt_mask``, ``models`` (the checkpoint paths), ``seconds`` and ``trials`` (the
+        records, errors in mm and degrees).
+    :raises CheckpointError: if a model is missing or of the wrong kind.
+    :raises ConfigError: for a bad set, ``n`` or config.
+    """
+    from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
+
+    started = time.perf_counter()
+    config = load_eval_config() if config is None else config
+    if shoes not in SHOE_SETS:
+        raise ConfigError(f"unknown shoe set {shoes!r}; expected one of {list(SHOE_SETS)}")
+    trajectory_file = model_path(ptpnet_ckpt, "ptpnet")
+    predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
+    mask_fn, unet_file = None, None
+    if not gt_mask:
+        if unet_ckpt is None:
+            raise ConfigError("a UNet checkpoint is needed unless gt_mask is set")
+        unet_file = model_path(unet_ckpt, "unet")
+        segmenter = MaskPredictor.from_checkpoint(unet_file, config.device,
+                                                  config.mask_threshold)
+
+        def mask_fn(frame):
+            return segmenter.predict(frame.gray, frame.depth_m)
+
+    def trajectory_fn(frame, mask):
+        return predictor.predict(frame.gray, frame.depth_m, mask)
+
+    setup = load_setup(config)
+    names = shoe_set(shoes, setup)
+    records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress)
+    figures = summarise(records)
+    for r in records:
+        for key, scale, unit in (("translation_error_m", 1000.0, "mm"),
+                                 ("rotation_error_rad", 180.0 / math.pi, "deg")):
+            values = r.pop(key)
+            name = key.rsplit("_", 1)[0] + f"_{unit}"
+            r[name] = None if values is None else [v * scale for v in values]
+    figures.update(shoes=shoes, shoe_names=list(names), seed=seed, gt_mask=gt_mask,
+                   models={"ptpnet": str(trajectory_file),
+                           "unet": None if unet_file is None else str(unet_file)},
+                   seconds=time.perf_counter() - started, trials=records)
+    return figures

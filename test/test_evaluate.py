@@ -1,0 +1,294 @@
+"""Offline evaluation: figures (Wilson interval, pose errors, IoU), placements, the trial chain
+checked with an oracle policy, ``evaluate`` with tiny random models and the ``eval`` verb."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from ptpnet_core import se3
+from ptpnet_core.catalog import scan_names
+from ptpnet_core.checkpoint import CheckpointError, save_checkpoint
+from ptpnet_core.cli import main
+from ptpnet_core.dataset import DatasetConfig, make_dataset
+from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
+from ptpnet_core.evaluate import (
+    EvalConfig,
+    _shoe_entry,
+    dataset_plan_seed,
+    evaluate,
+    load_eval_config,
+    load_setup,
+    mask_iou,
+    pose_errors,
+    run_trials,
+    sample_placement,
+    shoe_set,
+    summarise,
+    wilson_interval,
+)
+from ptpnet_core.judge import Outcome
+from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
+from ptpnet_core.paths import config_dir
+from ptpnet_core.shoegen import make_shoe
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+
+
+def test_wilson_interval_known_values():
+    # Wilson (1927) score intervals at 95 %, as tabulated e.g. by Newcombe (1998) and
+    # statsmodels' proportion_confint(method="wilson").
+    np.testing.assert_allclose(wilson_interval(8, 10), (0.4901625, 0.9433178), atol=1e-6)
+    np.testing.assert_allclose(wilson_interval(0, 10), (0.0, 0.2775328), atol=1e-6)
+    np.testing.assert_allclose(wilson_interval(81, 263), (0.2553, 0.3662), atol=1e-4)
+    assert wilson_interval(10, 10)[1] == 1.0
+
+
+def test_wilson_interval_properties():
+    for n in range(1, 60):
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
+            mirror = wilson_interval(n - k, n)
+            assert lo == pytest.approx(1 - mirror[1], abs=1e-12)
+    # More trials at the same rate: a narrower interval.
+    widths = [np.subtract(*wilson_interval(n // 2, n)[::-1]) for n in (10, 40, 160)]
+    assert widths[0] > widths[1] > widths[2]
+    with pytest.raises(ConfigError, match="n >= 1 trials, got 0"):
+        wilson_interval(0, 0)
+    with pytest.raises(ConfigError, match=r"successes must lie in \[0, n=5\], got 6"):
+        wilson_interval(6, 5)
+
+
+def test_pose_errors_against_a_slow_reference():
+    rng = np.random.default_rng(1)
+    a = se3.sample_uniform_poses(rng, 200, -np.ones(3), np.ones(3))
+    b = se3.sample_uniform_poses(rng, 200, -np.ones(3), np.ones(3))
+    dt, dr = pose_errors(a.reshape(20, 10, 4, 4), b.reshape(20, 10, 4, 4))
+    for i in range(200):
+        trace = np.trace(a[i, :3, :3].T @ b[i, :3, :3])
+        angle = math.acos(max(-1.0, min(1.0, (trace - 1) / 2)))
+        assert dr.reshape(-1)[i] == pytest.approx(angle, abs=1e-6)
+        assert dt.reshape(-1)[i] == pytest.approx(math.dist(a[i, :3, 3], b[i, :3, 3]))
+    zero_t, zero_r = pose_errors(a, a)
+    assert np.abs(zero_t).max() == 0 and np.abs(zero_r).max() < 1e-6
+    with pytest.raises(GeometryError, match="same"):
+        pose_errors(a[:3], a[:4])
+
+
+def test_mask_iou_against_sets():
+    rng = np.random.default_rng(2)
+    pred, true = rng.random((30, 7, 9)) < 0.4, rng.random((30, 7, 9)) < 0.4
+    iou = mask_iou(pred, true)
+    for k in range(30):
+        p = set(zip(*np.nonzero(pred[k]), strict=True))
+        t = set(zip(*np.nonzero(true[k]), strict=True))
+        assert iou[k] == pytest.approx(len(p & t) / len(p | t))
+    empty = np.zeros((4, 4), bool)
+    assert mask_iou(empty, empty) == 1.0 and mask_iou(empty, ~empty) == 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration and placements
+
+
+def test_shipped_config_and_errors_name_the_field():
+    config = load_eval_config()
+    assert (config.min_depth_m, config.max_depth_m) == (0.4, 1.0)
+    for change, message in (({"min_depth_m": 1.2}, r"eval\.min_depth_m \(1\.2\) must be below"),
+                            ({"width": 3}, r"eval\.width must be an integer in \[16, 4096\]"),
+                            ({"judge_expert": "yes"}, r"eval\.judge_expert must be true or false"),
+                            ({"table_size_m": [1.0]}, r"eval\.table_size_m must be two lengths")):
+        with pytest.raises(ConfigError, match=message):
+            EvalConfig.from_dict(change)
+    with pytest.raises(ConfigError, match=r"unknown keys \['trials'\]"):
+        EvalConfig.from_dict({"trials": 3})
+
+
+def test_placements_are_upright_in_view_and_in_the_depth_band():
+    config = EvalConfig(width=160, height=120)
+    setup = load_setup(replace_dataset(config))
+    camera, T_W_camera = setup.camera, setup.T_W_camera
+    for family in ("pump", "boot"):
+        points = make_shoe(family, 0).mesh.vertices
+        centres = []
+        for k in range(40):
+            T_W_shoe = sample_placement(points, camera, T_W_camera, np.random.default_rng(k),
+                                        config)
+            assert T_W_shoe[2, 3] == 0 and np.allclose(T_W_shoe[:3, 2], [0, 0, 1])
+            T_camera_shoe = se3.invert(T_W_camera) @ T_W_shoe
+            assert 0.4 <= T_camera_shoe[2, 3] <= 1.0
+            uv, _ = camera.project(se3.transform_points(T_camera_shoe, points))
+            assert uv[:, 0].min() >= 1.5 and uv[:, 0].max() <= camera.width - 2.5
+            assert uv[:, 1].min() >= 1.5 and uv[:, 1].max() <= camera.height - 2.5
+            centres.append(camera.project(T_camera_shoe[:3, 3])[0][0])
+        # "Anywhere in the image": the origins spread over most of it.
+        u, v = np.array(centres).T
+        assert np.ptp(u) > 0.5 * camera.width and np.ptp(v) > 0.3 * camera.height
+    far = EvalConfig(min_depth_m=5.0, max_depth_m=6.0, max_placement_tries=50)
+    with pytest.raises(GeometryError, match=r"no placement .* 5\.0–6\.0 m .* in 50 draws"):
+        sample_placement(points, camera, T_W_camera, np.random.default_rng(0), far)
+
+
+def replace_dataset(config: EvalConfig, root=None) -> EvalConfig:
+    return replace(config, dataset=None if root is None else str(root))
+
+
+# ---------------------------------------------------------------------------------------------
+# Trials
+
+
+def _tiny_dataset_config() -> DatasetConfig:
+    """One training shoe (pump_000) and one held-out-family shoe (sneaker_000), 2 views each."""
+    data = {
+        "seed": 5, "width": 160, "height": 120,
+        "rig": {"file": "rig.yaml", "elevations_deg": [40.0], "azimuths_deg": [0.0],
+                "stops": 2, "step_deg": 180.0},
+        "scenes_per_shoe": 1, "max_distractors": 0,
+        "splits": {"train_families": ["pump"], "held_out_family": "sneaker", "n_train": 1,
+                   "n_held_out_instances": 0, "n_held_out_family": 1, "include_scans": False},
+    }
+    return DatasetConfig.from_dict(data, base_dir=config_dir())
+
+
+@pytest.fixture(scope="module")
+def dataset_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dataset")
+    make_dataset(_tiny_dataset_config(), root, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def eval_config(dataset_root):
+    return EvalConfig(dataset=str(dataset_root), width=160, height=120)
+
+
+def test_shoe_sets_come_from_the_manifest(eval_config):
+    setup = load_setup(eval_config)
+    assert shoe_set("held-out", setup) == ["sneaker_000"]
+    assert shoe_set("train", setup) == ["pump_000"]
+    assert shoe_set("scans", setup) == scan_names()
+    with pytest.raises(ConfigError, match=r"unknown shoe set 'test'"):
+        shoe_set("test", setup)
+    # Without a manifest the dataset config's splits decide: 34 training shoes, no scans in them.
+    default = load_setup(replace_dataset(eval_config))
+    assert len(shoe_set("train", default)) == 34
+    assert set(shoe_set("held-out", default)) >= {"oxford_000"}
+
+
+def test_expert_plans_are_the_datasets(eval_config):
+    # Without the manifest, planned again from the dataset's config with the seed the dataset
+    # gives the shoe: the expert is the stored trajectory.
+    setup = load_setup(eval_config)
+    stored = _shoe_entry("pump_000", setup)
+    assert stored.plan_status.startswith("success: from the dataset manifest")
+    without = replace(setup, manifest=None, dataset_config=_tiny_dataset_config())
+    replanned = _shoe_entry("pump_000", without)
+    assert replanned.plan_status.startswith("success")
+    np.testing.assert_allclose(replanned.expert_S, stored.expert_S, atol=1e-9)
+    assert dataset_plan_seed(5, "pump_000") == setup.manifest.shoes["pump_000"]["plan_seed"]
+
+
+def test_an_oracle_policy_picks_every_time(eval_config):
+    # The expert's trajectory given as the prediction, in the camera frame: camera → W through
+    # the calibration must land it where the expert's own execution lands, so every trial picks
+    # and the errors are zero; the same trajectory moved by 10 cm misses.
+    setup = load_setup(eval_config)
+    expert_S = _shoe_entry("pump_000", setup).expert_S
+
+    def oracle(frame, mask):
+        assert mask is frame.mask
+        return frame.T_camera_shoe @ expert_S
+
+    records = run_trials(oracle, None, ["pump_000"], 3, 7, eval_config, setup, progress=False)
+    figures = summarise(records)
+    assert figures["success_rate"] == 1.0 and figures["outcomes"]["picked"] == 3
+    assert figures["translation_error_mm"]["median"] < 1e-6
+    assert figures["rotation_error_deg"]["mean"] < 1e-4
+    assert figures["expert"]["success_rate"] == 1.0 and figures["unet_iou"] is None
+
+    def shifted(frame, mask):
+        T = frame.T_camera_shoe @ expert_S
+        T[:, :3, 3] += [0.1, 0.0, 0.0]
+        return T
+
+    records = run_trials(shifted, None, ["pump_000"], 2, 7, eval_config, setup, progress=False)
+    figures = summarise(records)
+    assert figures["successes"] == 0
+    assert figures["translation_error_mm"]["mean"] == pytest.approx(100.0, abs=1e-6)
+
+    def gives_up(frame, mask):
+        raise PtpnetError("mask is empty")
+
+    records = run_trials(gives_up, lambda f: np.zeros_like(f.mask), ["pump_000"], 1, 7,
+                         eval_config, setup, progress=False)
+    assert records[0]["outcome"] == Outcome.BAD_INPUT.value and records[0]["iou"] == 0.0
+    assert "no trajectory to execute: mask is empty" in records[0]["message"]
+
+
+@pytest.fixture(scope="module")
+def tiny_models(tmp_path_factory):
+    root = tmp_path_factory.mktemp("models")
+    torch.manual_seed(0)
+    ptpnet = PtPNetConfig.compact(input_size=(48, 64), features=16, hidden=(32,))
+    unet = UNetConfig(input_size=(48, 64), base_channels=8, levels=3)
+    save_checkpoint(root / "ptpnet" / "model.pt", PtPNet(ptpnet), ptpnet, 0, {})
+    save_checkpoint(root / "unet" / "model.pt", UNet(unet), unet, 0, {})
+    return root
+
+
+def test_evaluate_with_tiny_random_models(eval_config, tiny_models):
+    figures = evaluate(tiny_models / "ptpnet", tiny_models / "unet", "held-out", n=2, seed=3,
+                       config=eval_config, progress=False)
+    for key in ("success_rate", "ci95", "n", "successes", "per_shoe", "per_family", "outcomes",
+                "unet_iou", "translation_error_mm", "rotation_error_deg", "expert", "trials"):
+        assert key in figures, key
+    n = figures["n"]
+    assert n == 2 and len(figures["trials"]) == 2
+    assert figures["success_rate"] * n == figures["successes"]
+    lo, hi = figures["ci95"]
+    assert lo <= figures["success_rate"] <= hi
+    assert sum(figures["outcomes"].values()) == n
+    assert set(figures["outcomes"]) == {o.value for o in Outcome}
+    assert sum(s["n"] for s in figures["per_shoe"].values()) == n
+    assert sum(s["successes"] for s in figures["per_family"].values()) == figures["successes"]
+    assert figures["per_shoe"]["sneaker_000"]["family"] == "sneaker"
+    assert 0.0 <= figures["unet_iou"] <= 1.0
+    assert figures["translation_error_mm"]["n"] == 9 * n
+    for trial in figures["trials"]:
+        assert len(trial["translation_error_mm"]) == 9 and 0.4 <= trial["depth_m"] <= 1.0
+        assert trial["outcome"] in figures["outcomes"]
+
+
+def test_missing_models_are_named(eval_config, tiny_models, tmp_path):
+    with pytest.raises(CheckpointError, match=r"no unet model at .* --gt-mask"):
+        evaluate(tiny_models / "ptpnet", tmp_path, n=1, config=eval_config, progress=False)
+    with pytest.raises(CheckpointError, match="holds a 'unet' model, expected a 'ptpnet'"):
+        evaluate(tiny_models / "unet", None, n=1, config=eval_config, gt_mask=True,
+                 progress=False)
+
+
+def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
+    import yaml
+
+    # A config outside the config folder, naming the cell's files by absolute paths.
+    config = {k: v for k, v in vars(eval_config).items() if k != "base_dir"}
+    config["table_size_m"] = list(config["table_size_m"])
+    for key in ("camera", "calibration", "judge", "hook", "dataset_config"):
+        config[key] = str(config_dir() / config[key])
+    path = tmp_path / "eval.yaml"
+    path.write_text(yaml.safe_dump(config))
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "2",
+                 "--gt-mask", "--config", str(path), "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["n"] == 2 and figures["gt_mask"] and figures["unet_iou"] is None
+    assert list(figures["per_shoe"]) == ["pump_000"]
+    assert main(["eval", "--model", str(tmp_path / "none"), "--n", "1", "--config",
+                 str(path)]) == 2
+    assert "no ptpnet model at" in capsys.readouterr().err
