@@ -1,6 +1,6 @@
-"""The QoS profiles of ptpnet's topics, chosen on purpose, and the two helpers every node uses to
+"""The QoS profiles of ptpnet's topics, chosen on purpose, and the helpers every node uses to
 create its publishers and subscriptions with them (overridable by parameter, and loud when a
-peer's QoS is incompatible).
+peer's QoS is incompatible; the camera subscription also adapts to a best-effort camera).
 
 How a publisher (offered QoS) and a subscription (requested QoS) match, per policy (DDS
 request-versus-offered; anything incompatible connects nothing and delivers nothing, without an
@@ -23,13 +23,14 @@ History and depth never make endpoints incompatible; they size each side's queue
 
 Choices:
 
-* ``CAMERA_SUBSCRIPTION`` (what ``rgbd_ingest`` asks of the camera): best effort, volatile,
-  keep last 5. Best effort is the one request that matches both realsense2_camera's reliable
-  image publishers and ``SensorDataQoS`` publishers (simulators, Isaac ROS); a reliable request
-  would silently receive nothing from the latter. We want the newest frame, not every frame, so
-  giving up retransmission costs nothing on one host. Over a lossy network, large fragmented
-  frames may be lost whole; override the reliability to ``reliable`` there (the camera is then
-  required to be reliable, as realsense2_camera is by default).
+* ``CAMERA_SUBSCRIPTION`` (what ``rgbd_ingest`` asks of the camera, through
+  ``CameraSubscription``): reliable, volatile, keep last 5, matching realsense2_camera's reliable
+  default. Reliable it must be: measured on this project's 2-core machine (sim_camera at 640x480
+  into rgbd_ingest, 10 s), a best-effort request lost a colour or depth image of about one
+  frameset in four (each 0.3-0.9 MB, fragmented), a reliable one none. A reliable request would
+  receive nothing at all from a ``SensorDataQoS`` (best-effort) publisher (simulators, Isaac ROS),
+  so ``CameraSubscription`` watches for exactly that mismatch and re-subscribes best effort,
+  saying so in the log.
 * ``IMAGE`` (every image ptpnet publishes, and ptpnet's own subscriptions to them): reliable,
   volatile, keep last 5: matches reliable and best-effort subscribers (RViz either way), and
   between ptpnet's nodes no frame is lost on the way and stamps arrive in order. Depth 5 is a
@@ -44,7 +45,7 @@ Choices:
 Each profile can be changed at launch without code: the helpers declare the standard
 ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters (history, depth,
 reliability, durability), e.g. ``--ros-args -p
-"qos_overrides./camera/camera/color/image_raw.subscription.reliability:=reliable"``.
+"qos_overrides./camera/camera/color/image_raw.subscription.depth:=2"``.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.subscription import Subscription
 
 CAMERA_SUBSCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                                 reliability=ReliabilityPolicy.BEST_EFFORT,
+                                 reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.VOLATILE)
 IMAGE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -102,24 +103,26 @@ def _policy(kind: Any) -> str:
         return str(kind)
 
 
+def _log_incompatible(node: Node, sub: Subscription,
+                      info: QoSRequestedIncompatibleQoSInfo) -> None:
+    policy = _policy(info.last_policy_kind)
+    node.get_logger().error(
+        f"subscription to {sub.topic_name} requests [{describe(sub.qos_profile)}] but a "
+        f"publisher offers an incompatible {policy} policy: nothing from it will arrive "
+        f"(incompatible {info.total_count} time(s)); match the publisher or set parameter "
+        f"qos_overrides.{sub.topic_name}.subscription.{policy}", throttle_duration_sec=5.0)
+
+
 def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable,
                         qos: QoSProfile,
                         callback_group: CallbackGroup | None = None) -> Subscription:
     """A subscription with ``qos`` that can be overridden by the standard ``qos_overrides``
     parameters and that logs an error naming the policy and the fix when a publisher on the
     topic offers an incompatible QoS (the mismatch that otherwise delivers nothing)."""
-    def incompatible(info: QoSRequestedIncompatibleQoSInfo) -> None:
-        policy = _policy(info.last_policy_kind)
-        node.get_logger().error(
-            f"subscription to {sub.topic_name} requests [{describe(sub.qos_profile)}] but a "
-            f"publisher offers an incompatible {policy} policy: nothing from it will arrive "
-            f"(incompatible {info.total_count} time(s)); match the publisher or set parameter "
-            f"qos_overrides.{sub.topic_name}.subscription.{policy}",
-            throttle_duration_sec=5.0)
-
     sub = node.create_subscription(
         msg_type, topic, callback, qos, callback_group=callback_group,
-        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=incompatible),
+        event_callbacks=SubscriptionEventCallbacks(
+            incompatible_qos=lambda info: _log_incompatible(node, sub, info)),
         qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
     return sub
 
@@ -140,3 +143,60 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile,
         event_callbacks=PublisherEventCallbacks(incompatible_qos=incompatible),
         qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
     return pub
+
+
+class CameraSubscription:
+    """A reliable subscription that turns best effort once when a best-effort publisher appears
+    on its topic (the one mismatch a camera driver commonly causes), so that it receives from
+    realsense2_camera's reliable publishers and from ``SensorDataQoS`` publishers alike.
+
+    The switch happens on the requested-incompatible-QoS event for the reliability policy: a
+    one-shot timer replaces the subscription (it cannot be destroyed inside its own event
+    callback). A reliable publisher still matches the best-effort subscription afterwards.
+
+    :param qos: the requested profile, normally ``CAMERA_SUBSCRIPTION``.
+    """
+
+    def __init__(self, node: Node, msg_type: type, topic: str, callback: Callable,
+                 qos: QoSProfile = CAMERA_SUBSCRIPTION,
+                 callback_group: CallbackGroup | None = None) -> None:
+        self._node = node
+        self._msg_type = msg_type
+        self._callback = callback
+        self._callback_group = callback_group
+        self._swap_timer = None
+        self.switched = False
+        self.subscription = node.create_subscription(
+            msg_type, topic, callback, qos, callback_group=callback_group,
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._incompatible),
+            qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
+
+    def _incompatible(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
+        sub = self.subscription
+        policy = _policy(info.last_policy_kind)
+        if policy != "reliability" or self.switched or \
+                sub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
+            _log_incompatible(self._node, sub, info)
+            return
+        if self._swap_timer is None:
+            self._node.get_logger().warning(
+                f"a best-effort (sensor data) publisher appeared on {sub.topic_name}; "
+                "re-subscribing best effort so that its messages arrive")
+            self._swap_timer = self._node.create_timer(0.001, self._swap,
+                                                       callback_group=self._callback_group)
+
+    def _swap(self) -> None:
+        self._node.destroy_timer(self._swap_timer)
+        old = self.subscription
+        profile = QoSProfile(history=old.qos_profile.history, depth=old.qos_profile.depth,
+                             reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=old.qos_profile.durability)
+        # No qos_overriding_options: the first subscription declared those parameters already.
+        self.subscription = self._node.create_subscription(
+            self._msg_type, old.topic_name, self._callback, profile,
+            callback_group=self._callback_group,
+            event_callbacks=SubscriptionEventCallbacks(
+                incompatible_qos=lambda info: _log_incompatible(self._node, self.subscription,
+                                                                info)))
+        self._node.destroy_subscription(old)
+        self.switched = True

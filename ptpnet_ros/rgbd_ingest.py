@@ -155,17 +155,14 @@ class RgbdIngestNode(Node):
                                              qos.IMAGE)
         # All three subscriptions are in the node's default mutually exclusive callback group,
         # so the synchroniser (not thread-safe) is only ever entered by one callback at a time.
+        # Reliable like realsense2_camera, turning best effort if a sensor-data camera appears.
         self.subs = [
-            qos.create_subscription(self, Image, "/camera/camera/color/image_raw",
-                                    lambda m: self._on_message("color", m),
-                                    qos.CAMERA_SUBSCRIPTION),
-            qos.create_subscription(self, Image,
-                                    "/camera/camera/aligned_depth_to_color/image_raw",
-                                    lambda m: self._on_message("depth", m),
-                                    qos.CAMERA_SUBSCRIPTION),
-            qos.create_subscription(self, CameraInfo, "/camera/camera/color/camera_info",
-                                    lambda m: self._on_message("camera_info", m),
-                                    qos.CAMERA_SUBSCRIPTION),
+            qos.CameraSubscription(self, Image, "/camera/camera/color/image_raw",
+                                   lambda m: self._on_message("color", m)),
+            qos.CameraSubscription(self, Image, "/camera/camera/aligned_depth_to_color/image_raw",
+                                   lambda m: self._on_message("depth", m)),
+            qos.CameraSubscription(self, CameraInfo, "/camera/camera/color/camera_info",
+                                   lambda m: self._on_message("camera_info", m)),
         ]
         self.get_logger().info(
             f"pairing colour, depth and camera info within {self.config.sync.slop_s * 1e3:.1f} "

@@ -387,7 +387,7 @@ def test_qos_profiles_are_the_documented_choices():
 
     from ptpnet_ros import qos
 
-    assert qos.describe(qos.CAMERA_SUBSCRIPTION) == "best_effort, volatile, keep_last 5"
+    assert qos.describe(qos.CAMERA_SUBSCRIPTION) == "reliable, volatile, keep_last 5"
     assert qos.describe(qos.IMAGE) == "reliable, volatile, keep_last 5"
     assert qos.describe(qos.LATCHED) == "reliable, transient_local, keep_last 1"
     assert qos.LATCHED.durability == DurabilityPolicy.TRANSIENT_LOCAL
@@ -402,10 +402,10 @@ def test_qos_helpers_declare_overrides_and_apply_them(make_node):
     from ptpnet_ros import qos
 
     node = make_node([Parameter("qos_overrides./cam.subscription.reliability",
-                                value="reliable")])
+                                value="best_effort")])
     sub = qos.create_subscription(node, Image, "/cam", lambda m: None, qos.CAMERA_SUBSCRIPTION)
     pub = qos.create_publisher(node, Image, "/out", qos.LATCHED)
-    assert sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    assert sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
     assert pub.qos_profile.durability == qos.LATCHED.durability
     names = set(node.get_parameters_by_prefix("qos_overrides"))
     assert {"/cam.subscription.reliability", "/cam.subscription.durability",

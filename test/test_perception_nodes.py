@@ -187,6 +187,7 @@ def test_ingest_converts_and_keeps_the_colour_stamp(rig_of, frame):
 
     rig = rig_of(RgbdIngestNode, {"depth_scale": 0.0005})
     probe = IngestProbe(rig)
+    assert not any(s.switched for s in rig.node.subs)  # a reliable camera keeps it reliable
     cases = [("rgb8", "16UC1"), ("bgr8", "32FC1"), ("rgb8", "32FC1")]
     for k, (colour, depth) in enumerate(cases):
         probe.send(camera_msgs(frame, k, colour, depth, depth_scale=0.0005))
@@ -206,10 +207,16 @@ def test_ingest_converts_and_keeps_the_colour_stamp(rig_of, frame):
 
 
 def test_ingest_accepts_a_sensor_data_publisher(rig_of, frame):
+    from rclpy.qos import ReliabilityPolicy
+
     from ptpnet_ros.rgbd_ingest import RgbdIngestNode
 
     rig = rig_of(RgbdIngestNode)
+    # A reliable request gets nothing from a best-effort publisher: the camera subscriptions
+    # notice and re-subscribe best effort (matching is what IngestProbe waits for).
     probe = IngestProbe(rig, sensor_data=True)
+    assert all(s.switched and s.subscription.qos_profile.reliability
+               == ReliabilityPolicy.BEST_EFFORT for s in rig.node.subs)
     probe.send(camera_msgs(frame, 0))
     probe.wait_outputs(1)
     assert same_stamp(probe.gray[0].header.stamp, stamp(0))
