@@ -47,6 +47,8 @@ STAGES = (("image_to_trajectory", "image → trajectory"),
           ("ik_timing", "IK + timing"),
           ("execution", "execution"),
           ("judge", "judge"))
+#: Longest wait for the camera-frame trajectory once its robot-frame copy is here, seconds.
+CAMERA_COPY_WAIT_S = 0.5
 #: Messages kept per topic for the waiting call (a few seconds of trajectories at 30 Hz).
 INBOX_SIZE = 64
 
@@ -238,11 +240,13 @@ class PickCoordinator(Node):
                 self._statuses, status_of(ms.ACCEPTED, ms.REFUSED), cfg.accept_timeout_s,
                 "no_answer", f"trajectory_streamer did not accept or refuse the trajectory "
                              f"within {cfg.accept_timeout_s:g} s: is it running?")
+            # A refusal after planning carries the planning time too (NaN-free sum of both).
+            report["ik_timing_ms"] = math.fsum(
+                v for v in (ms.float_value(status, "ik_ms"), ms.float_value(status, "timing_ms"))
+                if math.isfinite(v)) if "ik_ms" in status else math.nan
             if status["state"] == ms.REFUSED:
                 raise _PickError("refused", f"refused by trajectory_streamer: "
-                                             f"{status.get('reason', '')}")
-            report["ik_timing_ms"] = (ms.float_value(status, "ik_ms")
-                                      + ms.float_value(status, "timing_ms"))
+                                            f"{status.get('reason', '')}")
             report["planned_deviation_m"] = ms.float_value(status, "max_deviation_m")
             duration = ms.float_value(status, "duration_s")
             limit = (duration if math.isfinite(duration) else 0.0) + cfg.execution_margin_s
@@ -282,9 +286,14 @@ class PickCoordinator(Node):
 
     def _stage_latencies(self, report: dict, stamp_ns: int, robot_arrival_ns: int) -> None:
         """Image → trajectory (the camera-frame trajectory's arrival) and trajectory → robot
-        frame (from there to the robot-frame one), when the camera-frame one was heard."""
+        frame (from there to the robot-frame one), when the camera-frame one is heard.
+
+        The two come from different processes, so under load the camera-frame one may arrive
+        here a little after the robot-frame one made from it: it is waited for briefly, and
+        trajectory → robot frame is then this process's view, which can be slightly negative.
+        """
         camera = self._camera_trajectories.wait_for(
-            lambda m: stamp_to_ns(m.header.stamp) == stamp_ns, 0.0)
+            lambda m: stamp_to_ns(m.header.stamp) == stamp_ns, CAMERA_COPY_WAIT_S)
         if camera is None:
             report["image_to_trajectory_ms"] = math.nan
             report["trajectory_to_robot_ms"] = math.nan

@@ -219,14 +219,15 @@ class TrajectoryStreamer(Node):
             path = self.robot.solve_trajectory_ik(waypoints, self._q,
                                                   max_dev_m=self.config.max_deviation_m)
         except PtpnetError as exc:
-            self._refuse(stamp, f"IK failed: {exc}")
+            self._refuse(stamp, f"IK failed: {exc}", ik_ms=(time.perf_counter() - t0) * 1e3)
             return
         t1 = time.perf_counter()
         try:
             trajectory = time_joint_path(path, self.robot.limits,
                                          control_rate_hz=self.config.control_rate_hz)
         except PtpnetError as exc:
-            self._refuse(stamp, f"timing failed: {exc}")
+            self._refuse(stamp, f"timing failed: {exc}", ik_ms=(t1 - t0) * 1e3,
+                         timing_ms=(time.perf_counter() - t1) * 1e3)
             return
         t2 = time.perf_counter()
         self._active = {
@@ -294,10 +295,11 @@ class TrajectoryStreamer(Node):
         detail = f": {reason}" if reason else ""
         log(f"{text} ({self._index} setpoints in {stream_s:.2f} s){detail}")
 
-    def _refuse(self, stamp: str, reason: str) -> None:
+    def _refuse(self, stamp: str, reason: str, **figures: float) -> None:
+        """Report a refusal; ``figures``: the planning times spent before it (ik_ms, ...)."""
         self.get_logger().warning(f"refused the trajectory stamped {stamp}: {reason}")
         self._publish(ms.WARN, f"refused the trajectory stamped {stamp}: {reason}",
-                      state=ms.REFUSED, stamp=stamp, reason=reason)
+                      state=ms.REFUSED, stamp=stamp, reason=reason, **figures)
 
     def _publish(self, level: bytes, message: str, **values) -> None:
         self.status_pub.publish(ms.make_status(NODE_NAME, level, message, values))

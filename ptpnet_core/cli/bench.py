@@ -13,6 +13,7 @@ TARGETS = {
     "plan": "RRT expert plan time, success rate and collision checks per second",
     "inference": "PtPNet latency at batch 1, compact and densenet169 in one run",
     "motion": "IK plus ruckig timing of one 9-waypoint hook trajectory (goal total <= 10 ms)",
+    "latency": "image stamp to trajectory and to the first setpoint at 30 Hz, nodes as processes",
 }
 
 

@@ -1,0 +1,85 @@
+"""``ptpnet cell``: run the simulated cell (every node its own process) and pick N times.
+
+The runner is ``python -m ptpnet_ros.cell``, the ROS client side; this verb never imports rclpy
+(``ptpnet_core`` does not), so it starts the runner as a subprocess with the same arguments and
+relays its output and exit status. The arguments are defined here, once, for both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+
+#: Every node of the cell, in start order (perception first, the service last).
+CELL_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_to_robot",
+              "trajectory_streamer", "sim_arm", "pick_coordinator")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The runner's options (shared by ``ptpnet cell`` and ``python -m ptpnet_ros.cell``)."""
+    parser.add_argument("--picks", type=int, default=10, help="picks to make (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scenes")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--timeout", type=float, default=120.0,
+                        help="longest wait for one /pick_shoe answer, seconds (default 120)")
+    parser.add_argument("--startup-timeout", type=float, default=120.0,
+                        help="longest wait for every node to come up, seconds (default 120)")
+    parser.add_argument("--log-dir", default="out/cell/logs",
+                        help="folder for the node logs, one file per node (default "
+                             "out/cell/logs)")
+    parser.add_argument("--ptpnet-model", default="",
+                        help="PtPNet checkpoint (default models/ptpnet_compact/model.pt)")
+    parser.add_argument("--unet-model", default="",
+                        help="UNet checkpoint (default models/unet/model.pt)")
+    parser.add_argument("--without", action="append", default=[], choices=CELL_NODES,
+                        metavar="NODE", help="do not start NODE (repeatable), e.g. to see how "
+                                             "the cell fails without it")
+    parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                        help="override a node parameter (repeatable), e.g. "
+                             "sim_camera:fps:=10.0")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS_DOMAIN_ID of the cell (default: one derived from the "
+                             "process id, so that runs going on at once do not meet)")
+
+
+def to_argv(args: argparse.Namespace) -> list[str]:
+    """The command line that :func:`add_arguments` parses back into ``args``."""
+    argv = ["--picks", str(args.picks), "--seed", str(args.seed), "--timeout", str(args.timeout),
+            "--startup-timeout", str(args.startup_timeout), "--log-dir", args.log_dir,
+            "--ptpnet-model", args.ptpnet_model, "--unet-model", args.unet_model]
+    if args.json:
+        argv.append("--json")
+    for node in args.without:
+        argv += ["--without", node]
+    for param in args.param:
+        argv += ["--param", param]
+    if args.domain_id is not None:
+        argv += ["--domain-id", str(args.domain_id)]
+    return argv
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cell", help="run the simulated cell and pick shoes",
+                       description="Start every node of the cell as its own process (simulated "
+                                   "camera and arm), call /pick_shoe --picks times and print the "
+                                   "success rate and per-stage latencies; shuts everything down "
+                                   "cleanly, also on Ctrl-C.")
+    add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    command = [sys.executable, "-m", "ptpnet_ros.cell", *to_argv(args)]
+    child = subprocess.Popen(command)
+    try:
+        return child.wait()
+    except KeyboardInterrupt:
+        # Ctrl-C reached the runner too (same process group); let it shut the cell down.
+        try:
+            child.wait(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            child.send_signal(signal.SIGTERM)
+            child.wait()
+        return 130

@@ -1,0 +1,259 @@
+"""``ptpnet bench latency`` (``python -m ptpnet_ros.latency_bench``): the perception chain's
+latency at camera rate, with every node its own process as in the cell.
+
+Started: ``sim_camera`` (``--fps``, default 30), ``rgbd_ingest``, ``segmentation``,
+``inference``, ``camera_to_robot``, ``trajectory_streamer`` and ``sim_arm`` (judge off, it only
+provides ``/joint_states``). Over ``--frames`` camera frames (default 150, after a warm-up) the
+bench measures, from each frame's stamp (its ``camera_info`` carries it) to the arrival here:
+
+* ``image_to_trajectory_ms``: to ``/ptpnet/trajectory``; ``image_to_robot_ms``: to
+  ``/ptpnet/trajectory_robot`` (median, p95);
+* whether inference keeps up: output rate, frames that got no trajectory (dropped by design
+  when the network is busy: the newest frame replaces the waiting one), and the latency trend
+  (median of the first third of the frames against the last third; a growing backlog shows as
+  a growing latency);
+* ``first_setpoint_ms``: image stamp to the streamer's first setpoint. Standing in for the
+  coordinator, the bench sends the newest robot-frame trajectory to ``/ptpnet/execute_trajectory``
+  whenever the streamer is idle; only accepted (reachable) trajectories give a figure, and the
+  refusals are counted with the first reason (an untrained network's trajectories are mostly
+  out of reach).
+
+Arrival times are taken by this process's clock, which on one machine is the clock that stamped
+the frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ptpnet_core.errors import PtpnetError
+from ptpnet_ros.cell import READY, CellError, NodeProcesses, parse_param, stats
+
+BENCH_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_to_robot",
+               "trajectory_streamer", "sim_arm")
+WARMUP_FRAMES = 10
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--frames", type=int, default=150,
+                        help="camera frames to measure over, after the warm-up (default 150)")
+    parser.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scene")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--ptpnet-model", default="", help="PtPNet checkpoint")
+    parser.add_argument("--unet-model", default="", help="UNet checkpoint")
+    parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                        help="override a node parameter (repeatable)")
+    parser.add_argument("--log-dir", default="out/bench/latency/logs", help="node logs")
+    parser.add_argument("--startup-timeout", type=float, default=120.0)
+    parser.add_argument("--domain-id", type=int, default=None)
+
+
+def _trend(latencies: list[float]) -> dict:
+    """Median latency of the first and the last third (in frame order) and their ratio."""
+    if len(latencies) < 6:
+        return {"first_third_ms": None, "last_third_ms": None, "ratio": None}
+    third = len(latencies) // 3
+    first, last = float(np.median(latencies[:third])), float(np.median(latencies[-third:]))
+    return {"first_third_ms": first, "last_third_ms": last,
+            "ratio": last / first if first > 0 else None}
+
+
+def run_bench(args: argparse.Namespace, progress=None) -> dict:
+    """Start the nodes, measure, stop them; the figures (see the module docstring).
+
+    :raises CellError: if the nodes cannot be started or nothing comes out in time.
+    """
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PoseArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import CameraInfo
+
+    from ptpnet_ros import motion_status as ms
+    from ptpnet_ros import qos
+    from ptpnet_ros.conversions import stamp_to_ns
+    from ptpnet_ros.trajectory_streamer import COMMAND_QOS
+
+    say = progress or (lambda line: None)
+    params: dict[str, list[str]] = {name: [] for name in BENCH_NODES}
+    params["sim_camera"] += [f"fps:={float(args.fps)}", f"seed:={args.seed}"]
+    params["sim_arm"].append("judge:=false")
+    if args.ptpnet_model:
+        params["inference"].append(f"model_path:={Path(args.ptpnet_model).resolve()}")
+    if args.unet_model:
+        params["segmentation"].append(f"model_path:={Path(args.unet_model).resolve()}")
+    for spec in args.param:
+        node, assignment = parse_param(spec)
+        if node in params:
+            params[node].append(assignment)
+    domain_id = args.domain_id if args.domain_id is not None else 1 + os.getpid() % 100
+    log_dir = Path(args.log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    procs = NodeProcesses(log_dir, dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+                                        PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0"))
+    context = rclpy.Context()
+    node = executor = None
+    frames: dict[int, int] = {}
+    trajectory_at: dict[int, int] = {}
+    robot_at: dict[int, int] = {}
+    first_setpoint: list[float] = []
+    sent = {"attempts": 0, "accepted": 0, "refused": 0, "aborted": 0, "first_refusal": ""}
+    latest: list = []
+    idle = [True]
+    measured: list[int] = []
+    try:
+        for name in BENCH_NODES:
+            procs.start(name, params[name])
+        rclpy.init(context=context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("ptpnet_latency_bench", context=context)
+        # One thread: every callback only notes an arrival time.
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        now = lambda: node.get_clock().now().nanoseconds  # noqa: E731
+
+        def on_frame(msg) -> None:
+            frames.setdefault(stamp_to_ns(msg.header.stamp), now())
+
+        def on_trajectory(msg) -> None:
+            trajectory_at.setdefault(stamp_to_ns(msg.header.stamp), now())
+
+        def on_robot(msg) -> None:
+            robot_at.setdefault(stamp_to_ns(msg.header.stamp), now())
+            latest[:] = [msg]
+
+        def on_status(msg) -> None:
+            values = ms.status_values(msg)
+            state = values.get("state")
+            if state == ms.ACCEPTED:
+                sent["accepted"] += 1
+            elif state in ms.FINAL_STATES:
+                idle[0] = True
+                if state == ms.REFUSED:
+                    sent["refused"] += 1
+                    sent["first_refusal"] = sent["first_refusal"] or values.get("reason", "")
+                elif state == ms.ABORTED:
+                    sent["aborted"] += 1
+                value = ms.float_value(values, "first_setpoint_latency_ms")
+                if state != ms.REFUSED and math.isfinite(value):
+                    first_setpoint.append(value)
+
+        node.create_subscription(CameraInfo, "/camera/camera/color/camera_info", on_frame,
+                                 qos.CAMERA_SUBSCRIPTION)
+        node.create_subscription(PoseArray, "/ptpnet/trajectory", on_trajectory, qos.LATCHED)
+        node.create_subscription(PoseArray, "/ptpnet/trajectory_robot", on_robot, qos.LATCHED)
+        node.create_subscription(DiagnosticStatus, "/ptpnet/execution_status", on_status,
+                                 qos.DIAGNOSTICS)
+        execute = node.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+
+        t0 = time.monotonic()
+        expected = {name: READY[name] for name in BENCH_NODES}
+        while True:
+            services = {n for n, _ in node.get_service_names_and_types()}
+            missing = [n for n, (kind, topic) in expected.items()
+                       if (topic not in services if kind == "service"
+                           else node.count_publishers(topic) == 0)]
+            if not missing:
+                break
+            procs.check_alive()
+            if time.monotonic() - t0 > args.startup_timeout:
+                raise CellError(f"nodes not up within {args.startup_timeout:g} s: "
+                                f"{', '.join(missing)} (logs in {log_dir})")
+            executor.spin_once(timeout_sec=0.1)
+        say(f"graph up in {time.monotonic() - t0:.1f} s; measuring {args.frames} frames")
+        frames.clear()
+        need = WARMUP_FRAMES + args.frames
+        deadline = time.monotonic() + need / args.fps * 4 + 60.0
+        while len(frames) < need:
+            if time.monotonic() > deadline:
+                procs.check_alive()
+                raise CellError(f"only {len(frames)} of {need} camera frames arrived in time")
+            if idle[0] and latest and execute.get_subscription_count() > 0:
+                idle[0] = False
+                sent["attempts"] += 1
+                execute.publish(latest[0])
+            executor.spin_once(timeout_sec=0.05)
+        measured = sorted(frames)[:need]
+        # Let the last frames through the chain (bounded) before counting what came out.
+        settle = time.monotonic() + 2.0
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        if context.ok():
+            context.shutdown()
+        shutdown = procs.stop()
+
+    stamps = measured[WARMUP_FRAMES:]
+    out = [s for s in stamps if s in trajectory_at]
+    image_to_trajectory = [(trajectory_at[s] - s) / 1e6 for s in out]
+    image_to_robot = [(robot_at[s] - s) / 1e6 for s in stamps if s in robot_at]
+    span_s = (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else math.nan
+    return {
+        "frames": len(stamps),
+        "camera_rate_hz": (len(stamps) - 1) / span_s if span_s > 0 else None,
+        "trajectories": len(out),
+        "output_rate_hz": len(out) / span_s if span_s > 0 else None,
+        "dropped_frames": len(stamps) - len(out),
+        "drop_fraction": 1.0 - len(out) / len(stamps) if stamps else None,
+        "image_to_trajectory_ms": stats(image_to_trajectory),
+        "image_to_robot_ms": stats(image_to_robot),
+        "latency_trend": _trend(image_to_trajectory),
+        "first_setpoint_ms": stats(first_setpoint),
+        "executions": sent,
+        "shutdown": shutdown,
+        "shutdown_clean": all(s["returncode"] == 0 and s["signal"] in (None, "SIGINT")
+                              for s in shutdown.values()),
+        "load_average_1min": os.getloadavg()[0],
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    parser = argparse.ArgumentParser(prog="python -m ptpnet_ros.latency_bench",
+                                     description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+
+    def terminate(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
+    try:
+        figures = run_bench(args, progress=lambda line: print(line, file=sys.stderr,
+                                                              flush=True))
+    except PtpnetError as exc:
+        print(f"latency bench: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("latency bench: interrupted; every node was stopped", file=sys.stderr)
+        return 130
+    from ptpnet_core.cli.output import print_json, print_table
+
+    if args.json:
+        print_json(figures)
+    else:
+        print_table([{"figure": k, "value": v} for k, v in figures.items()
+                     if not isinstance(v, (dict, list))])
+        for key in ("image_to_trajectory_ms", "image_to_robot_ms", "first_setpoint_ms",
+                    "latency_trend", "executions"):
+            print(f"{key}: {figures[key]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

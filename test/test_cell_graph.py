@@ -1,0 +1,134 @@
+"""The cell as the user runs it: every node its own process (``python -m ptpnet_ros.cell``), on
+this test run's ROS domain. With random-weight networks the pick fails, which is fine: the
+answer must be well-formed, the stages must have run, and every process must have shut down
+cleanly; without the inference node the pick fails within its bound and says which node is
+missing; a SIGINT to the runner mid-run stops every node."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from ptpnet_core.checkpoint import save_checkpoint
+from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
+from ptpnet_ros.cell import CELL_NODES
+
+# Small networks; the UNet's output is a constant "shoe" logit, so that the masked pair (the
+# whole frame) reaches PtPNet and every stage runs.
+SMALL_PTPNET = PtPNetConfig.compact(input_size=(48, 64), features=32, hidden=(16, 16))
+SMALL_UNET = UNetConfig(input_size=(32, 48), base_channels=4, levels=3)
+# One shoe whose distance field is quick to build, half-size frames: the cell's work per pick
+# stays small on a shared machine.
+FAST_SCENE = ["--param", "sim_camera:shoes:=[pump_000]", "--param", "sim_camera:image_scale:=0.5"]
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("models")
+    torch.manual_seed(0)
+    ptpnet = save_checkpoint(folder / "ptpnet.pt", PtPNet(SMALL_PTPNET), SMALL_PTPNET, 0, {})
+    unet = UNet(SMALL_UNET)
+    with torch.no_grad():
+        unet.out.weight.zero_()
+        unet.out.bias.fill_(5.0)
+    unet_path = save_checkpoint(folder / "unet.pt", unet, SMALL_UNET, 0, {})
+    return ["--ptpnet-model", str(ptpnet), "--unet-model", str(unet_path)]
+
+
+def run_cell(tmp_path, domain_id: int, *args: str, timeout_s: float = 120.0):
+    command = [sys.executable, "-m", "ptpnet_ros.cell", "--json", "--domain-id",
+               str(domain_id), "--log-dir", str(tmp_path / "logs"), "--startup-timeout", "60",
+               *args]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+    assert result.returncode == 0, f"cell failed:\n{result.stdout}\n{result.stderr}"
+    return json.loads(result.stdout), result.stderr
+
+
+def assert_all_gone(shutdown: dict) -> None:
+    for name, state in shutdown.items():
+        assert state["returncode"] == 0, (name, state)
+        assert state["signal"] == "SIGINT", (name, state)
+        with pytest.raises(ProcessLookupError):
+            os.kill(state["pid"], 0)
+
+
+def test_one_pick_through_the_whole_cell(tmp_path, ros_domain_id, models):
+    figures, stderr = run_cell(tmp_path, ros_domain_id, "--picks", "1", "--timeout", "60",
+                               *models, *FAST_SCENE)
+    assert figures["nodes"] == list(CELL_NODES)
+    assert figures["n"] == 1
+    pick = figures["picks"][0]
+    assert pick["message"].startswith(f"{pick['outcome']}: ")
+    assert pick["outcome"] not in ("no_trajectory", "no_report", "no_streamer", "no_answer")
+    assert figures["success_rate"] == (1.0 if pick["success"] else 0.0)
+    assert sum(figures["outcomes"].values()) == 1
+    # The frame went through perception, the robot frame and the streamer's planning.
+    for stage in ("image_to_trajectory", "trajectory_to_robot", "ik_timing", "total"):
+        latency = figures["latency_ms"][stage]
+        assert latency["n"] == 1 and latency["p95"] == latency["median"], (stage, latency)
+        # Arrival times of two processes' messages in a third: only the sum is ordered.
+        if stage != "trajectory_to_robot":
+            assert latency["median"] >= 0, (stage, latency)
+    assert (pick["image_to_trajectory_ms"] + pick["trajectory_to_robot_ms"]
+            <= pick["total_ms"])
+    if pick["outcome"] != "refused":
+        assert figures["latency_ms"]["execution"]["n"] == 1
+    assert "pick 1/1: " in stderr
+    assert figures["shutdown_clean"] is True, figures["shutdown"]
+    assert set(figures["shutdown"]) == set(CELL_NODES)
+    assert_all_gone(figures["shutdown"])
+    logs = {p.stem for p in (tmp_path / "logs").iterdir()}
+    assert logs == set(CELL_NODES)
+
+
+def test_a_missing_node_gives_a_bounded_clear_failure(tmp_path, ros_domain_id, models):
+    figures, _ = run_cell(tmp_path, ros_domain_id, "--picks", "1", "--without", "inference",
+                          "--param", "pick_coordinator:trajectory_timeout_s:=2.0",
+                          "--timeout", "30", *models, *FAST_SCENE)
+    pick = figures["picks"][0]
+    assert pick["success"] is False
+    assert pick["message"] == ("no_trajectory: no trajectory from /ptpnet/trajectory_robot "
+                               "within 2 s: is the inference node running?")
+    # Bounded: the answer came after the coordinator's wait, not after the runner's timeout.
+    assert 2000 <= figures["latency_ms"]["total"]["median"] < 15000
+    assert "inference" not in figures["shutdown"]
+    assert figures["shutdown_clean"] is True
+    assert_all_gone(figures["shutdown"])
+
+
+def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
+    # Only the motion nodes: nothing here needs the networks.
+    command = [sys.executable, "-m", "ptpnet_ros.cell", "--picks", "1000", "--domain-id",
+               str(ros_domain_id), "--log-dir", str(tmp_path / "logs"),
+               "--without", "sim_camera", "--without", "rgbd_ingest", "--without",
+               "segmentation", "--without", "inference", "--without", "camera_to_robot",
+               "--param", "pick_coordinator:trajectory_timeout_s:=600.0", "--timeout", "600"]
+    runner = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    pids = {}
+    try:
+        for line in runner.stderr:
+            if line.startswith("started "):
+                pids = dict(item.split("=") for item in
+                            line.split("(", 1)[1].split(")", 1)[0].split())
+            if line.startswith("graph up"):
+                break
+        assert set(pids) == {"trajectory_streamer", "sim_arm", "pick_coordinator"}
+        # The runner now waits on a /pick_shoe that waits for a trajectory nobody sends.
+        runner.send_signal(signal.SIGINT)
+        _, err = runner.communicate(timeout=60)
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+            runner.wait()
+    assert runner.returncode == 130, err
+    assert "interrupted; every node was stopped" in err
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(int(pid), 0)
