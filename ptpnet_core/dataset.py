@@ -549,13 +549,18 @@ class RigDataset(torch.utils.data.Dataset):
     with a generator seeded by ``(seed, epoch, index)``: reproducible, and different each
     epoch once ``set_epoch`` is called (before the epoch's DataLoader iterator is made).
 
+    With ``mask_depth`` the depth is zeroed outside the mask before augmenting: for PtPNet,
+    whose preprocessing keeps only the masked depth anyway, this skips re-projecting the table
+    (most of the image), about 3x cheaper per sample, with the same network input.
+
     :raises ShoeFormatError: if the dataset is missing or malformed.
     :raises ConfigError: for an unknown split.
     """
 
     def __init__(self, root: str | Path, split: str = "train", augment_config=None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, mask_depth: bool = False) -> None:
         self.manifest = load_manifest(root)
+        self.mask_depth = bool(mask_depth)
         self.split = split
         self.augment_config = augment_config
         self.seed = int(seed)
@@ -596,6 +601,8 @@ class RigDataset(torch.utils.data.Dataset):
         sample = read_view(self.manifest, name, self._stems[s][v])
         sample["trajectory"] = self._poses[s]["trajectory_camera"][v]
         sample["T_camera_shoe"] = self._poses[s]["T_camera_shoe"][v]
+        if self.mask_depth:
+            sample["depth_m"] = np.where(sample["mask"], sample["depth_m"], np.float32(0))
         if self.augment_config is not None and self.augment_config.enabled:
             from ptpnet_core.augment import augment_sample
 

@@ -498,7 +498,8 @@ def _datasets(config: TrainConfig):
     """``(train dataset, the RigDatasets inside it, validation dataset or None)``."""
     from ptpnet_core.dataset import RigDataset
 
-    rig = RigDataset(config.dataset, config.train_split, config.augment, config.seed)
+    rig = RigDataset(config.dataset, config.train_split, config.augment, config.seed,
+                     mask_depth=config.kind == "ptpnet")
     train_set = rig
     if config.subset_fraction < 1.0:
         k = max(1, round(config.subset_fraction * len(rig)))

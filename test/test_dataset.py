@@ -251,3 +251,29 @@ def test_info_verb_prints_counts(tiny, capsys):
     assert info["counts"] == tiny[2].counts and info["size_bytes"] > 0
     assert main(["dataset", "info", str(tiny[0] / "nope")]) == 2
     assert "manifest.json is missing" in capsys.readouterr().err
+
+
+def test_masking_depth_first_changes_ptpnet_input_only_at_the_border(tiny):
+    """PtPNet trains on depth zeroed outside the mask before augmenting (cheaper). Unaugmented,
+    the network input is unchanged; augmented, the only change is at the shoe's border, where
+    re-projected table readings no longer mix into shoe pixels."""
+    import scipy.ndimage
+
+    from ptpnet_core.preprocess import preprocess
+
+    root, _, _ = tiny
+    for augment in (None, AugmentConfig()):
+        full = RigDataset(root, "train", augment, seed=3)
+        masked = RigDataset(root, "train", augment, seed=3, mask_depth=True)
+        for index in range(len(full)):
+            a, b = full[index], masked[index]
+            assert not (b["depth_m"][~b["mask"]]).any()
+            np.testing.assert_array_equal(a["mask"], b["mask"])
+            np.testing.assert_allclose(a["trajectory"], b["trajectory"])
+            pa = preprocess(a["gray"], a["depth_m"], a["mask"], (96, 128))["depth"]
+            pb = preprocess(b["gray"], b["depth_m"], b["mask"], (96, 128))["depth"]
+            differ = ~np.isclose(pa, pb, atol=1e-6)
+            if augment is None:
+                assert not differ.any()
+            interior = scipy.ndimage.binary_erosion((pa > 0) | (pb > 0), iterations=2)
+            assert not (differ & interior).any()  # changes stay on the border
