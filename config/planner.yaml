@@ -24,7 +24,12 @@ goal_bias: 0.1
 # checked at poses between which no hook point moves more than 2 (margin + tolerance) / L (L the
 # clearance's Lipschitz constant, from the shoe's grid), which guarantees clearance >=
 # -penetration_tolerance_m all along every planned edge.
-clearance_margin_m: 0.002
+# 4 mm rather than the judge's 2 mm tolerance: the shoe is placed with errors of a few millimetres
+# (placement_error_m below), and an approach that grazes the collar at 2 mm then scrapes it.
+clearance_margin_m: 0.004
+# A shoe whose opening leaves no goal pose at clearance_margin_m (a tight football-boot collar) is
+# planned at this margin instead.
+narrow_clearance_margin_m: 0.002
 penetration_tolerance_m: 0.001
 # Budgets of one plan.
 max_iterations: 20000
@@ -38,3 +43,28 @@ n_waypoints: 9
 # Voxel size of the shoe's signed-distance grid.
 sdf_voxel_m: 0.002
 table_z_m: 0.0
+
+# Goal search (ptpnet_core/goal_search.py): the goal pose of the hook is derived from the shoe's
+# annotation by a deterministic search. The catch point moves along the annotated finger
+# direction and up, the finger pitches down and the hook turns about the vertical, over these
+# grids; each candidate is judged as "goal, then the straight lift" with the judge's criteria,
+# at the nominal placement and with the shoe moved by +-placement_error_m in x and y and
+# +-placement_yaw_error_deg in yaw (Experiment 1's placement errors). A candidate scores its
+# worst captured finger length over those placements minus the judge's capture_length_m, capped
+# at goal_capture_slack_m; ties go to the candidate nearest the annotation, so the annotated goal
+# is kept whenever it already holds with the full slack. false: plan to the annotation as is.
+goal_search: true
+goal_along_finger_m: [-0.01, 0.0, 0.01, 0.02, 0.03, 0.04, 0.05]
+goal_height_m: [-0.015, -0.0075, 0.0, 0.0075, 0.015]
+goal_pitch_down_deg: [0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0]
+goal_yaw_deg: [-6.0, 0.0, 6.0]
+placement_error_m: 0.005
+placement_yaw_error_deg: 3.0
+goal_capture_slack_m: 0.01
+# Each plan is judged (ptpnet_core/judge.py) with the shoe where it is; one that does not pick
+# gives way to a plan to the next-best goal, up to this many goals.
+goal_tries: 3
+# A free approach that would penetrate the shoe by more than the judge allows once the shoe is
+# moved by the placement errors is replanned, up to this many times, within time_limit_s;
+# failing that the most robust of them is kept (and its reason says it is not robust).
+robust_replans: 4

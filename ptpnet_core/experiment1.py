@@ -188,7 +188,7 @@ def run_experiment1(
     :raises ConfigError: if ``trials`` < 1.
     """
     from ptpnet_core.catalog import resolve_shoe
-    from ptpnet_core.expert import shoe_sdf
+    from ptpnet_core.sdf import cached_grid
 
     trials = config.trials if trials is None else trials
     if trials < 1:
@@ -199,7 +199,7 @@ def run_experiment1(
         trajectories, plan_status = plan_trajectories(shoes, config.plan_seed)
     else:
         plan_status = {name: "given" for name in trajectories}
-    sdfs = {name: shoe_sdf(shoe, judge_config.sdf_voxel_m) for name, shoe in shoes.items()}
+    sdfs = {name: cached_grid(shoe.mesh, judge_config.sdf_voxel_m) for name, shoe in shoes.items()}
     T_W_nominal = nominal_pose(config)
     T_W_trials = placements(config, trials, np.random.default_rng(seed))
     total = len(shoes) ** 2 * trials

@@ -53,11 +53,11 @@ can never enter a shoe opening.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
-import os
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -69,10 +69,14 @@ from ptpnet_core.paths import config_dir
 from ptpnet_core.shoe import Shoe
 
 ROTATION_SAMPLINGS = ("uniform", "near_goal")
-# Air around the shoe in its grid: more than the hook needs to see its clearance near the shoe.
-_SDF_PADDING_M = 0.05
 # Extra shortcut + pruning rounds for a smoothed path with more vertices than waypoints.
 _EXTRA_SIMPLIFY_ROUNDS = 5
+# Of the judge's penetration tolerance, this much is kept back when the expert checks its
+# approach at the placement errors, for the judge sampling the path at other poses.
+_ROBUST_SAMPLING_SLACK_M = 0.0005
+# The goal-search grids of ExpertConfig and the range each value must lie in.
+_GOAL_GRIDS = (("goal_along_finger_m", -0.1, 0.1), ("goal_height_m", -0.05, 0.05),
+               ("goal_pitch_down_deg", 0.0, 60.0), ("goal_yaw_deg", -30.0, 30.0))
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,8 @@ class ExpertConfig:
     step_m: float = 0.05
     goal_bias: float = 0.1
     greedy_extend: bool = True
-    clearance_margin_m: float = 0.002
+    clearance_margin_m: float = 0.004
+    narrow_clearance_margin_m: float = 0.002
     penetration_tolerance_m: float = 0.001
     max_iterations: int = 20000
     time_limit_s: float = 2.0
@@ -102,24 +107,48 @@ class ExpertConfig:
     n_waypoints: int = 9
     sdf_voxel_m: float = 0.002
     table_z_m: float = 0.0
+    goal_search: bool = True
+    goal_along_finger_m: tuple[float, ...] = (-0.01, 0.0, 0.01, 0.02, 0.03, 0.04, 0.05)
+    goal_height_m: tuple[float, ...] = (-0.015, -0.0075, 0.0, 0.0075, 0.015)
+    goal_pitch_down_deg: tuple[float, ...] = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0)
+    goal_yaw_deg: tuple[float, ...] = (-6.0, 0.0, 6.0)
+    placement_error_m: float = 0.005
+    placement_yaw_error_deg: float = 3.0
+    goal_capture_slack_m: float = 0.01
+    goal_tries: int = 3
+    robust_replans: int = 4
 
     def __post_init__(self) -> None:
+        for name, low, high in _GOAL_GRIDS:
+            values = getattr(self, name)
+            if isinstance(values, (int, float)) or not hasattr(values, "__len__"):
+                values = (values,)
+            values = tuple(values)
+            if not values or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    and low <= v <= high for v in values):
+                raise ConfigError(f"planner.{name} must be a non-empty list of numbers in "
+                                  f"[{low:g}, {high:g}], got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(float(v) for v in values))
         positive = ("start_height_m", "start_behind_heel_m", "rotation_weight_m", "step_m",
                     "penetration_tolerance_m", "time_limit_s", "lift_height_m", "sdf_voxel_m")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"planner.{name} must be a positive number, got {value!r}")
-        for name in ("sampling_margin_m", "sampling_headroom_m", "clearance_margin_m"):
+        for name in ("sampling_margin_m", "sampling_headroom_m", "clearance_margin_m",
+                     "narrow_clearance_margin_m",
+                     "placement_error_m", "placement_yaw_error_deg", "goal_capture_slack_m"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"planner.{name} must be a number >= 0, got {value!r}")
         if not isinstance(self.table_z_m, (int, float)) or not math.isfinite(self.table_z_m):
             raise ConfigError(f"planner.table_z_m must be a finite number, got "
                               f"{self.table_z_m!r}")
-        if not isinstance(self.greedy_extend, bool):
-            raise ConfigError(f"planner.greedy_extend must be true or false, got "
-                              f"{self.greedy_extend!r}")
+        for name in ("greedy_extend", "goal_search"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"planner.{name} must be true or false, got "
+                                  f"{getattr(self, name)!r}")
         if self.rotation_sampling not in ROTATION_SAMPLINGS:
             raise ConfigError(f"planner.rotation_sampling must be one of "
                               f"{', '.join(ROTATION_SAMPLINGS)}, got {self.rotation_sampling!r}")
@@ -128,7 +157,8 @@ class ExpertConfig:
                               f"{self.max_rotation_deg!r}")
         if not 0 <= self.goal_bias < 1:
             raise ConfigError(f"planner.goal_bias must lie in [0, 1), got {self.goal_bias!r}")
-        for name, low in (("max_iterations", 1), ("shortcut_iterations", 0), ("n_waypoints", 3)):
+        for name, low in (("max_iterations", 1), ("shortcut_iterations", 0), ("n_waypoints", 3),
+                          ("goal_tries", 1), ("robust_replans", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ConfigError(f"planner.{name} must be an integer >= {low}, got {value!r}")
@@ -156,7 +186,8 @@ class ExpertConfig:
         return cls(**data)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """Plain YAML/JSON-ready data (lists, not tuples) that ``from_dict`` reads back."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 def load_expert_config(path: str | Path | None = None) -> ExpertConfig:
@@ -242,52 +273,41 @@ def near_rotation_sampler(R_centre: np.ndarray, max_angle_rad: float):
 
 
 def sdf_cache_dir() -> Path:
-    """Where signed-distance grids are cached: ``$PTPNET_CACHE_DIR/sdf``, else
-    ``~/.cache/ptpnet/sdf``."""
-    root = os.environ.get("PTPNET_CACHE_DIR")
-    base = Path(root) if root else Path.home() / ".cache" / "ptpnet"
-    return base / "sdf"
+    """Where signed-distance grids are cached (``sdf.sdf_cache_dir``)."""
+    from ptpnet_core.sdf import sdf_cache_dir as cache_dir
+
+    return cache_dir()
 
 
 def shoe_sdf(shoe: Shoe, voxel_m: float, cache_dir: Path | None = None):
-    """The shoe's ``SignedDistanceGrid`` at ``voxel_m``, loaded from the cache when a grid of the
-    same mesh and settings was built before (``sdf.grid_cache_key``), else built and saved there.
+    """The shoe's ``SignedDistanceGrid`` at ``voxel_m`` from the on-disk cache, built there the
+    first time (``sdf.cached_grid``).
 
     :param cache_dir: cache folder (default ``sdf_cache_dir()``).
     """
-    from ptpnet_core.errors import MeshFormatError
-    from ptpnet_core.sdf import SignedDistanceGrid, grid_cache_key
+    from ptpnet_core.sdf import cached_grid
 
-    key = grid_cache_key(shoe.mesh, voxel_m, _SDF_PADDING_M)
-    cache_dir = sdf_cache_dir() if cache_dir is None else Path(cache_dir)
-    path = cache_dir / f"{key[:40]}.npz"
-    if path.is_file():
-        try:
-            grid = SignedDistanceGrid.load(path)
-            if grid.key == key:
-                return grid
-        except MeshFormatError:
-            pass  # a truncated or stale cache entry: rebuild it
-    grid = SignedDistanceGrid.from_mesh(shoe.mesh, voxel_m=voxel_m, padding_m=_SDF_PADDING_M)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
-    grid.save(partial)
-    os.replace(partial, path)  # atomic, so a concurrent reader never sees half a file
-    return grid
+    return cached_grid(shoe.mesh, voxel_m, cache_dir)
 
 
 @dataclass(frozen=True, eq=False)
 class ShoeChecker:
-    """The collision model of one shoe for the expert: a ``HookCollisionChecker`` (hook against
-    the shoe's grid and the table, in S) and a Lipschitz constant of its clearance (the grid's,
-    computed once because it scans the whole grid).
+    """The geometry of one shoe for the expert: a ``HookCollisionChecker`` (hook against the
+    shoe's grid and the table, in S), a Lipschitz constant of its clearance (the grid's,
+    computed once because it scans the whole grid), the judge's config and grid, and a cache of
+    goal searches (``goal_search``).
 
     :param collision: the ``collision.HookCollisionChecker``.
     :param lipschitz: L ≥ 1 of the clearance in the hook points' positions.
+    :param judge_config: the ``judge.JudgeConfig`` the expert verifies its plans with.
+    :param judge_sdf: the shoe's grid at ``judge_config.sdf_voxel_m``.
     """
 
     collision: object
     lipschitz: float
+    judge_config: object
+    judge_sdf: object
+    _searches: dict = field(default_factory=dict, repr=False)
 
     @property
     def hook(self):
@@ -297,21 +317,49 @@ class ShoeChecker:
         """(M,) clearance in metres of (M, 4, 4) hook poses (negative = penetration)."""
         return self.collision.clearance(T_S_E)
 
+    def goal_search(self, shoe: Shoe, config: ExpertConfig):
+        """The ranked goal poses of ``shoe`` (``goal_search.search_goals``), searched once per
+        goal annotation and search settings and kept on this checker.
 
-def make_checker(shoe: Shoe, config: ExpertConfig, hook=None,
-                 cache_dir: Path | None = None) -> ShoeChecker:
-    """The ``ShoeChecker`` of ``shoe`` on the table at ``config.table_z_m``; its grid comes from
-    the cache when it can (``shoe_sdf``).
+        :raises ShoeFormatError: if the shoe's goal cannot define a pose.
+        """
+        from ptpnet_core.goal_search import StaticJudge, search_goals
+
+        T_S_G = goal_pose(shoe)
+        key = (T_S_G.tobytes(), config.goal_along_finger_m, config.goal_height_m,
+               config.goal_pitch_down_deg, config.goal_yaw_deg, config.placement_error_m,
+               config.placement_yaw_error_deg, config.goal_capture_slack_m,
+               config.clearance_margin_m, config.lift_height_m, config.table_z_m)
+        if key not in self._searches:
+            judge = self._searches.get("judge")
+            if judge is None or judge.params[0] != config.lift_height_m \
+                    or judge.params[12] != config.table_z_m:
+                judge = StaticJudge.build(shoe, self.hook, self.judge_sdf, self.judge_config,
+                                          config.lift_height_m, config.table_z_m)
+                self._searches["judge"] = judge
+            self._searches[key] = search_goals(shoe, T_S_G, config, self.collision, judge)
+        return self._searches[key]
+
+
+def make_checker(shoe: Shoe, config: ExpertConfig, hook=None, cache_dir: Path | None = None,
+                 judge_config=None) -> ShoeChecker:
+    """The ``ShoeChecker`` of ``shoe`` on the table at ``config.table_z_m``; its grids come from
+    the cache when they can (``shoe_sdf``).
 
     :param hook: the hook (default ``load_hook()``).
+    :param judge_config: the judge's tolerances (default ``judge.load_judge_config()``).
     """
     from ptpnet_core.collision import HookCollisionChecker
     from ptpnet_core.hook import load_hook
+    from ptpnet_core.judge import load_judge_config
 
     hook = load_hook() if hook is None else hook
+    judge_config = load_judge_config() if judge_config is None else judge_config
     grid = shoe_sdf(shoe, config.sdf_voxel_m, cache_dir)
+    judge_grid = (grid if judge_config.sdf_voxel_m == config.sdf_voxel_m
+                  else shoe_sdf(shoe, judge_config.sdf_voxel_m, cache_dir))
     return ShoeChecker(HookCollisionChecker(hook, grid, table_z=config.table_z_m),
-                       max(1.0, float(grid.lipschitz())))
+                       max(1.0, float(grid.lipschitz())), judge_config, judge_grid)
 
 
 def _table_clearance(hook, table_z_m: float):
@@ -356,12 +404,14 @@ def spread_waypoints(path: np.ndarray, n: int, radius_m: float) -> np.ndarray:
 
 
 class ExpertStatus:
-    """Status names of an ``ExpertPlan``: the RRT's (``rrt.PlanStatus`` values) plus two of the
-    waypoint stage."""
+    """Status names of an ``ExpertPlan``: the RRT's (``rrt.PlanStatus`` values), two of the
+    waypoint stage, and two of the goal and the verification."""
 
     SUCCESS = rrt.PlanStatus.SUCCESS.value
     TOO_MANY_VERTICES = "too_many_vertices"
     TRAJECTORY_IN_COLLISION = "trajectory_in_collision"
+    NO_GOAL = "no_goal"
+    NOT_PICKED = "not_picked"
 
 
 @dataclass(frozen=True, eq=False)
@@ -370,16 +420,29 @@ class ExpertPlan:
 
     :param shoe: the shoe's name.
     :param seed: the seed of the planner's random generator.
-    :param status: ``success`` or why not (an ``rrt.PlanStatus`` value, ``too_many_vertices`` or
-        ``trajectory_in_collision``).
+    :param status: ``success`` or why not: an ``rrt.PlanStatus`` value, ``too_many_vertices``,
+        ``trajectory_in_collision``, ``no_goal`` (no goal pose around the annotation picks the
+        shoe) or ``not_picked`` (every planned trajectory was judged not to pick it).
     :param reason: one human-readable line.
     :param waypoints_S: (N, 4, 4) poses T_S_E (N = ``n_waypoints``; (0, 4, 4) on failure).
     :param dense_path_S: (D, 4, 4) the executed trajectory, lift included, sampled so that no hook
         point moves more than the edge resolution between samples ((0, 4, 4) on failure).
     :param rrt_path_S: (K, 4, 4) the raw RRT path, before smoothing ((0, 4, 4) if none).
-    :param plan_time_s: seconds of planning (RRT, smoothing, waypoints, verification).
+    :param plan_time_s: seconds of planning (RRT, smoothing, waypoints, verification by the
+        judge), not the per-shoe goal search (``goal_search_s``).
     :param collision_checks: hook poses checked in all of that.
     :param iterations: RRT iterations.
+    :param goal_S: (4, 4) the goal pose T_S_E planned to (of the last goal tried; None when
+        there was none).
+    :param goal: one line describing that goal relative to the annotation.
+    :param verdict: the judge's ``Verdict`` of the trajectory at the shoe's own pose (None when
+        no trajectory was planned).
+    :param goal_search_s: seconds this call spent searching goal poses (0 when the checker
+        had the search cached).
+    :param goals_tried: goal poses planned to.
+    :param placement_clearance_m: the approach's smallest clearance with the shoe at each of
+        ``goal_search.ROBUST_PLACEMENTS`` (nan without a trajectory); below
+        −(``shoe_tolerance_m`` − 0.5 mm) the reason says it is not robust.
     """
 
     shoe: str
@@ -392,6 +455,12 @@ class ExpertPlan:
     plan_time_s: float
     collision_checks: int
     iterations: int
+    goal_S: np.ndarray | None = None  # noqa: N815 (frame suffix, as in T_S_E)
+    goal: str = ""
+    verdict: object = None
+    goal_search_s: float = 0.0
+    goals_tried: int = 0
+    placement_clearance_m: float = math.nan
 
     @property
     def success(self) -> bool:
@@ -406,33 +475,181 @@ class ExpertPlan:
             "status": self.status,
             "reason": self.reason,
             "plan_time_s": self.plan_time_s,
+            "goal_search_s": self.goal_search_s,
             "collision_checks": self.collision_checks,
             "iterations": self.iterations,
+            "goal": self.goal,
+            "goals_tried": self.goals_tried,
+            "placement_clearance_m": self.placement_clearance_m,
+            "verdict": None if self.verdict is None else self.verdict.to_dict(),
             "frame": "S",
             "waypoints": se3.matrices_to_waypoints(self.waypoints_S).tolist(),
         }
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """The outcome of planning to one goal pose."""
+
+    status: str
+    reason: str
+    waypoints: np.ndarray
+    dense: np.ndarray
+    rrt_path: np.ndarray
+    iterations: int
+    verdict: object = None
+    placement_clearance_m: float = math.nan
+    goal: int = 0
 
 
 def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
                 checker: ShoeChecker | None = None) -> ExpertPlan:
     """Plan the expert trajectory for ``shoe`` (see the module docstring).
 
+    The goal pose is the best of the shoe's goal search (``goal_search``; the annotated pose
+    alone with ``goal_search: false``). The trajectory to it is judged by ``judge.judge_pick``
+    at the shoe's own pose; one that does not pick the shoe gives way to a plan to the next
+    goal, up to ``goal_tries`` goals, while the time budget lasts.
+
     :param seed: seeds the planner's only random generator: the same seed gives the same plan.
     :param checker: the shoe's ``ShoeChecker`` (default ``make_checker``, whose grid is cached
-        on disk); pass one to plan many seeds on one shoe.
+        on disk); pass one to plan many seeds on one shoe (its goal search is kept on it).
     :returns: an ``ExpertPlan``; failures are statuses, not exceptions.
     :raises ShoeFormatError: if the shoe's goal cannot define a pose.
     """
     if checker is None:
         checker = make_checker(shoe, config)
-    hook = checker.hook
+    empty = np.empty((0, 4, 4))
+    T_annotated = goal_pose(shoe)
+    t_search = time.perf_counter()
+    if config.goal_search:
+        search = checker.goal_search(shoe, config)
+        if not search.candidates and config.narrow_clearance_margin_m < config.clearance_margin_m:
+            # An opening too narrow for any goal at the margin: plan this shoe with the
+            # narrower one (its approach is then less robust to placement errors).
+            narrow = dataclasses.replace(config,
+                                         clearance_margin_m=config.narrow_clearance_margin_m)
+            if checker.goal_search(shoe, narrow).candidates:
+                config, search = narrow, checker.goal_search(shoe, narrow)
+        goals = [(c.T_S_E, c.describe()) for c in search.candidates[:config.goal_tries]]
+        if config.clearance_margin_m == config.narrow_clearance_margin_m:
+            goals = [(T, f"{text}, at the narrow margin {config.clearance_margin_m * 1000:g} mm")
+                     for T, text in goals]
+        reason_no_goal = search.reason
+    else:
+        goals = [(T_annotated, "the annotated goal (no search)")]
+        reason_no_goal = ""
+    search_s = time.perf_counter() - t_search
     t0 = time.perf_counter()
+    if not goals:
+        return ExpertPlan(shoe.name, seed, ExpertStatus.NO_GOAL, reason_no_goal, empty, empty,
+                          empty, time.perf_counter() - t0, 0, 0, goal_search_s=search_s)
+    hook = checker.hook
     radius = float(hook.max_radius_m())
     resolution = config.edge_resolution_m(checker.lipschitz)
     edges = rrt.DiscretisedEdgeChecker(checker.clearance, radius, resolution,
                                        config.clearance_margin_m, checker.lipschitz)
+    rng = np.random.default_rng(seed)
+    T_W_S = se3.make_transform(np.eye(3), [0.0, 0.0, -config.table_z_m])
+    robust_floor = _robust_floor(checker.judge_config)
+    iterations, failures, replans = 0, [], 0
+    fallbacks: list[_Attempt] = []  # free and judged-to-be-planned, but not robust
+    attempt, k = None, 0
+    while k < len(goals):
+        if attempt is not None and time.perf_counter() - t0 >= config.time_limit_s:
+            break
+        attempt = dataclasses.replace(
+            _plan_to_goal(shoe, config, goals[k][0], hook, edges, radius, resolution, rng, t0,
+                          iterations), goal=k)
+        iterations = attempt.iterations
+        if attempt.status == ExpertStatus.SUCCESS:
+            clearance, checks = _placement_clearance(checker, config, attempt.waypoints[:-1])
+            attempt = dataclasses.replace(attempt, placement_clearance_m=clearance)
+            edges.checks += checks
+            if attempt.placement_clearance_m < robust_floor and replans < config.robust_replans:
+                # Free where the shoe is, but the placement errors would push it into the shoe:
+                # plan to the same goal again (the generator runs on).
+                fallbacks.append(attempt)
+                replans += 1
+                continue
+            attempt = _judge_attempt(shoe, attempt, checker, T_W_S)
+            if attempt.status == ExpertStatus.SUCCESS:
+                break
+        failures.append(f"goal {k + 1}: {attempt.status}: {attempt.reason}")
+        k += 1
+    if attempt.status != ExpertStatus.SUCCESS:
+        # Out of goals or time: the most robust of the trajectories set aside, if one picks.
+        for fallback in sorted(fallbacks, key=lambda a: -a.placement_clearance_m):
+            judged = _judge_attempt(shoe, fallback, checker, T_W_S)
+            if judged.status == ExpertStatus.SUCCESS:
+                attempt = judged
+                break
+    goal_S, goal_text = goals[attempt.goal]
+    reason = attempt.reason
+    if attempt.status == ExpertStatus.SUCCESS:
+        if attempt.placement_clearance_m < robust_floor:
+            reason += (f"; not robust to the placement errors: the approach comes "
+                       f"{-attempt.placement_clearance_m * 1000:.1f} mm into the shoe moved by "
+                       f"{config.placement_error_m * 1000:g} mm and "
+                       f"{config.placement_yaw_error_deg:g}°")
+    elif len(failures) > 1:
+        reason = f"{len(failures)} goals tried, none picks: " + "; ".join(failures)
+    ok = attempt.status == ExpertStatus.SUCCESS
+    return ExpertPlan(shoe.name, seed, attempt.status, reason,
+                      attempt.waypoints if ok else empty, attempt.dense if ok else empty,
+                      attempt.rrt_path, time.perf_counter() - t0, edges.checks, iterations,
+                      goal_S, goal_text, attempt.verdict, search_s, len(failures) + ok,
+                      attempt.placement_clearance_m)
+
+
+def _robust_floor(judge_config) -> float:
+    """Clearance (m) the approach must keep at every placement of ``goal_search`` so that the
+    judge, sampling elsewhere along it, does not see more than its ``shoe_tolerance_m``: half
+    a millimetre of that tolerance is kept for the difference in sampling."""
+    return -(judge_config.shoe_tolerance_m - _ROBUST_SAMPLING_SLACK_M)
+
+
+def _placements(config: ExpertConfig) -> np.ndarray:
+    from ptpnet_core.goal_search import placement_offsets
+
+    return placement_offsets(config)
+
+
+def _placement_clearance(checker: ShoeChecker, config: ExpertConfig,
+                         approach: np.ndarray) -> tuple[float, int]:
+    """``(clearance m, poses checked)``: the smallest clearance of the hook along the (N, 4, 4)
+    approach waypoints, interpolated at the judge's step, with the shoe moved to each placement
+    of ``goal_search``. The table does not move with the shoe, and the moves are horizontal, so
+    its clearance is unchanged."""
+    dense = checker.collision.path_poses(approach, checker.judge_config.max_step_m)
+    moved = np.einsum("pij,njk->pnik", se3.invert(_placements(config)), dense)
+    return float(checker.clearance(moved.reshape(-1, 4, 4)).min()), moved.shape[0] * len(dense)
+
+
+def _judge_attempt(shoe: Shoe, attempt: _Attempt, checker: ShoeChecker,
+                   T_W_S: np.ndarray) -> _Attempt:
+    """The attempt with the judge's verdict on its trajectory, executed with the shoe at its
+    own pose (``T_W_S``); a trajectory that does not pick becomes ``not_picked``."""
+    from ptpnet_core.judge import densify_waypoints, judge_pick
+
+    cfg = checker.judge_config
+    path_W = densify_waypoints(T_W_S @ attempt.waypoints, checker.hook, cfg.max_step_m)
+    verdict = judge_pick(shoe, T_W_S, path_W, checker.hook, cfg, sdf=checker.judge_sdf)
+    if verdict.success:
+        return dataclasses.replace(attempt, verdict=verdict,
+                                   reason=f"{attempt.reason}; judged {verdict.message}")
+    return dataclasses.replace(attempt, status=ExpertStatus.NOT_PICKED, verdict=verdict,
+                               reason=f"the planned trajectory does not pick the shoe: "
+                                      f"{verdict.message}")
+
+
+def _plan_to_goal(shoe: Shoe, config: ExpertConfig, T_goal: np.ndarray, hook, edges,
+                  radius: float, resolution: float, rng: np.random.Generator, t0: float,
+                  iterations: int) -> _Attempt:
+    """RRT from the fixed start to ``T_goal``, smoothing, waypoints and their verification
+    against collisions (module docstring), within what is left of the time budget since
+    ``t0``; ``iterations`` already spent count against ``max_iterations``."""
     T_start = start_pose(shoe, config)
-    T_goal = goal_pose(shoe)
     rotations = (None if config.rotation_sampling == "uniform"
                  else near_rotation_sampler(T_goal[:3, :3], math.radians(config.max_rotation_deg)))
     primitives = rrt.RrtPrimitives(
@@ -443,31 +660,30 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
         pose_free=edges.pose_free,
         checks=edges.count,
     )
-    rng = np.random.default_rng(seed)
     empty = np.empty((0, 4, 4))
     n_approach = config.n_waypoints - 1
-    iterations = 0
     rrt_path = empty
 
-    def plan(status: str, reason: str, waypoints=empty, dense=empty) -> ExpertPlan:
-        return ExpertPlan(shoe.name, seed, status, reason, waypoints, dense, rrt_path,
-                          time.perf_counter() - t0, edges.checks, iterations)
+    def attempt(status: str, reason: str, waypoints=empty, dense=empty) -> _Attempt:
+        return _Attempt(status, reason, waypoints, dense, rrt_path, iterations)
 
     # A path whose smoothing keeps more vertices than there are approach waypoints is replanned
     # (the generator runs on) for as long as the time budget lasts.
     while True:
         remaining = config.time_limit_s - (time.perf_counter() - t0)
-        if remaining <= 0:
-            return plan(ExpertStatus.TOO_MANY_VERTICES,
-                        f"every path found within {config.time_limit_s:g} s kept more than "
-                        f"{n_approach} vertices after smoothing")
+        if remaining <= 0 or iterations >= config.max_iterations:
+            return attempt(ExpertStatus.TOO_MANY_VERTICES if rrt_path.size else
+                           rrt.PlanStatus.TIME_LIMIT.value,
+                           f"every path found within {config.time_limit_s:g} s kept more than "
+                           f"{n_approach} vertices after smoothing" if rrt_path.size else
+                           f"no time left of the {config.time_limit_s:g} s budget")
         params = rrt.RrtParams(max(1, config.max_iterations - iterations), remaining,
                                config.goal_bias, config.greedy_extend)
         result = rrt.rrt_connect(T_start, T_goal, primitives, params, rng)
         iterations += result.iterations
         rrt_path = result.path
         if not result.success:
-            return plan(result.status.value, result.message)
+            return attempt(result.status.value, result.message)
         smoothed = rrt.shortcut_path(result.path, edges.edge_free, rng,
                                      config.shortcut_iterations, radius)
         smoothed = rrt.prune_vertices(smoothed, edges.edge_free)
@@ -491,19 +707,19 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
     dense_approach = _dense(approach, radius, resolution)
     worst = float(edges.clearances(dense_approach).min())
     if worst < -config.penetration_tolerance_m:
-        return plan(ExpertStatus.TRAJECTORY_IN_COLLISION,
-                    f"the interpolated approach penetrates the shoe or table by {-worst:.4f} m, "
-                    f"more than the tolerance {config.penetration_tolerance_m} m")
+        return attempt(ExpertStatus.TRAJECTORY_IN_COLLISION,
+                       f"the interpolated approach penetrates the shoe or table by {-worst:.4f} "
+                       f"m, more than the tolerance {config.penetration_tolerance_m} m")
     dense_lift = rrt.discretise_edge(approach[-1], lift, radius, resolution)
     table_clear = float(_table_clearance(hook, config.table_z_m)(dense_lift).min())
     edges.checks += len(dense_lift)
     if table_clear < config.clearance_margin_m:
-        return plan(ExpertStatus.TRAJECTORY_IN_COLLISION,
-                    f"the lift comes within {table_clear:.4f} m of the table")
+        return attempt(ExpertStatus.TRAJECTORY_IN_COLLISION,
+                       f"the lift comes within {table_clear:.4f} m of the table")
     dense = np.concatenate([dense_approach, dense_lift[1:]])
-    return plan(ExpertStatus.SUCCESS,
-                f"{result.message}; smoothed to {len(smoothed)} vertices, minimum sampled "
-                f"approach clearance {worst:.4f} m", waypoints, dense)
+    return attempt(ExpertStatus.SUCCESS,
+                   f"{result.message}; smoothed to {len(smoothed)} vertices, minimum sampled "
+                   f"approach clearance {worst:.4f} m", waypoints, dense)
 
 
 def _dense(path: np.ndarray, radius_m: float, resolution_m: float) -> np.ndarray:

@@ -445,7 +445,7 @@ def judge_pick(shoe, T_W_shoe, path_W, hook, config: JudgeConfig, sdf=None) -> V
     :param path_W: (K, 4, 4) dense executed path of E in W, K ≥ 2.
     :param hook: the ``Hook`` (collision spheres with part labels, surface mesh).
     :param config: the tolerances.
-    :param sdf: the shoe's ``SignedDistanceGrid``; when None, ``expert.shoe_sdf`` builds it (or
+    :param sdf: the shoe's ``SignedDistanceGrid``; when None, ``sdf.cached_grid`` builds it (or
         loads it from the on-disk cache). Pass it when judging many paths on one shoe.
     :returns: the verdict; bad input gives a BAD_INPUT verdict rather than an exception.
     """
@@ -455,9 +455,9 @@ def judge_pick(shoe, T_W_shoe, path_W, hook, config: JudgeConfig, sdf=None) -> V
     except (GeometryError, ValueError, TypeError) as exc:
         return _fail(Outcome.BAD_INPUT, f"bad input: {exc}")
     if sdf is None:
-        from ptpnet_core.expert import shoe_sdf
+        from ptpnet_core.sdf import cached_grid
 
-        sdf = shoe_sdf(shoe, config.sdf_voxel_m)
+        sdf = cached_grid(shoe.mesh, config.sdf_voxel_m)
     return _Judgement(shoe, T_W_shoe, path_W, _hook_model(hook), config, sdf).run()
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,9 @@ MAX_NODES = 40_000_000
 #: Nodes within this many voxels of a triangle get the exact distance.
 BAND_VOXELS = 2.0
 _FORMAT_VERSION = 1
+#: Air around a shoe in its cached grid (:func:`cached_grid`): more than the hook needs to see
+#: its clearance near the shoe.
+CACHE_PADDING_M = 0.05
 
 
 # --------------------------------------------------------------------------------------------
@@ -520,3 +524,42 @@ def _signed_distances(tri: np.ndarray, origin: np.ndarray, h: float,
     inside = np.where(valid_votes > 0, 2 * inside_votes >= valid_votes, raw_votes >= 2)
     dist = np.sqrt(dist2)
     return np.where(inside.reshape(shape), -dist, dist).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# On-disk cache
+
+
+def sdf_cache_dir() -> Path:
+    """Where signed-distance grids are cached: ``$PTPNET_CACHE_DIR/sdf``, else
+    ``~/.cache/ptpnet/sdf``."""
+    root = os.environ.get("PTPNET_CACHE_DIR")
+    base = Path(root) if root else Path.home() / ".cache" / "ptpnet"
+    return base / "sdf"
+
+
+def cached_grid(mesh: TriangleMesh, voxel_m: float, cache_dir: str | Path | None = None,
+                padding_m: float = CACHE_PADDING_M) -> SignedDistanceGrid:
+    """The ``SignedDistanceGrid`` of ``mesh`` at ``voxel_m``, loaded from the cache when a grid
+    of the same mesh and settings was built before (:func:`grid_cache_key`), else built and
+    saved there (building takes seconds; loading milliseconds).
+
+    :param cache_dir: cache folder (default :func:`sdf_cache_dir`).
+    :raises GeometryError: if the grid cannot be built (see :meth:`SignedDistanceGrid.from_mesh`).
+    """
+    key = grid_cache_key(mesh, voxel_m, padding_m)
+    cache_dir = sdf_cache_dir() if cache_dir is None else Path(cache_dir)
+    path = cache_dir / f"{key[:40]}.npz"
+    if path.is_file():
+        try:
+            grid = SignedDistanceGrid.load(path)
+            if grid.key == key:
+                return grid
+        except MeshFormatError:
+            pass  # a truncated or stale cache entry: rebuild it
+    grid = SignedDistanceGrid.from_mesh(mesh, voxel_m=voxel_m, padding_m=padding_m)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
+    grid.save(partial)
+    os.replace(partial, path)  # atomic, so a concurrent reader never sees half a file
+    return grid

@@ -3,7 +3,6 @@ config, and the ``ptpnet judge`` / ``ptpnet experiments`` verbs."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -21,38 +20,15 @@ from ptpnet_core.experiment1 import (
     placements,
     run_experiment1,
 )
-from ptpnet_core.expert import load_expert_config, plan_expert, shoe_sdf
+from ptpnet_core.expert import load_expert_config, plan_expert
 from ptpnet_core.hook import load_hook
-from ptpnet_core.judge import judge_pick, load_judge_config
-from ptpnet_core.shoe import ShoeGoal
+from ptpnet_core.judge import load_judge_config
 from ptpnet_core.shoegen import make_shoe
 
 
 @pytest.fixture(autouse=True)
 def private_sdf_cache(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("PTPNET_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
-
-
-def held_goal(shoe, hook, config) -> np.ndarray:
-    """A goal position where a straight lift with the finger along +x picks ``shoe``: the
-    centre of the largest patch of picking positions on a 1 cm grid ahead of and below the
-    annotated goal (which the finger holds only by its tip)."""
-    sdf = shoe_sdf(shoe, config.sdf_voxel_m)
-    g = shoe.goal.position
-    offsets = [(dx, dz) for dx in np.arange(0.0, 0.061, 0.01) for dz in np.arange(0.0, -0.041,
-                                                                               -0.01)]
-    ok = []
-    for dx, dz in offsets:
-        p = g + np.array([dx, 0.0, dz])
-        path = np.stack([se3.make_transform(np.eye(3), p),
-                         se3.make_transform(np.eye(3), p + np.array([0.0, 0.0, 0.2]))])
-        if judge_pick(shoe, np.eye(4), path, hook, config, sdf=sdf).success:
-            ok.append((dx, dz))
-    assert ok, f"no picking goal near the annotation of {shoe.name}"
-    ok = np.array(ok)
-    support = [(np.abs(ok - o) <= 0.0101).all(axis=1).sum() for o in ok]
-    dx, dz = ok[int(np.argmax(support))]
-    return g + np.array([dx, 0.0, dz])
 
 
 def matrix_of(result) -> np.ndarray:
@@ -67,41 +43,22 @@ def assert_discriminative(rates: np.ndarray) -> None:
 
 
 @pytest.mark.slow
-def test_each_trajectory_picks_its_own_shoe_and_mostly_not_the_others():
-    # The shoes' goals moved to where the hook holds them (see held_goal); the high heel is
-    # left out because its forefoot, 6-7 cm below the heel seat, needs a pitched finger that
-    # the expert's goal pose (finger along the annotated direction) does not give.
-    hook, judge_config = load_hook(), load_judge_config()
-    names = ("oxford_000", "pump_000", "sneaker_000")
-    shoes, trajectories = {}, {}
-    for name in names:
-        family = name.rsplit("_", 1)[0]
-        shoe = make_shoe(family, 0)
-        goal = ShoeGoal(held_goal(shoe, hook, judge_config), shoe.goal.finger_direction)
-        shoes[name] = dataclasses.replace(shoe, goal=goal)
-        plan = plan_expert(shoes[name], load_expert_config(), 0)
-        assert plan.success, plan.reason
-        trajectories[name] = plan.waypoints_S
-    config = dataclasses.replace(load_experiment1_config(), shoes=names)
-    result = run_experiment1(config, judge_config, hook, trials=3, seed=0,
-                             trajectories=trajectories, shoes=shoes)
-    assert_discriminative(matrix_of(result))
-    for traj in names:
-        for name in names:
+def test_paper_experiment1_on_the_catalogue_shoes():
+    # The paper's pattern with the expert's own goals: each trajectory picks its own shoe
+    # despite the placement errors, and mostly fails on the others.
+    result = run_experiment1(load_experiment1_config(), load_judge_config(), load_hook(),
+                             trials=3, seed=0)
+    assert all(status.startswith("success") for status in result.plan_status.values()), \
+        result.plan_status
+    rates = matrix_of(result)
+    assert_discriminative(rates)
+    # Not every trajectory picks every shoe: the shoes and the judge tell them apart.
+    assert (rates < 1).any()
+    for traj in result.shoes:
+        for name in result.shoes:
             assert sum(result.counts[traj][name].values()) == 3
             assert result.counts[traj][name].get("picked", 0) == round(
                 3 * result.matrix[traj][name])
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "the catalogue's goals do not all let the hook hold its shoe: at the time of writing "
-    "high_heel_000's own plan slips off (8 mm of finger under the vamp, 15 mm needed) and "
-    "sneaker_000's holds about 15 mm, so placement errors drop it; see docs/judge.md"))
-def test_paper_experiment1_on_the_catalogue_shoes():
-    result = run_experiment1(load_experiment1_config(), load_judge_config(), load_hook(),
-                             trials=3, seed=0)
-    assert_discriminative(matrix_of(result))
 
 
 def test_placements_stay_within_the_configured_error():

@@ -1,6 +1,7 @@
 """The RRT expert on generated shoes of every family and on a real scan: the 9-waypoint contract
-(start, goal, lift), proper rotations and a collision-free executed trajectory; plus the config,
-goal pose, waypoint spreading and rotation sampling on their own."""
+(start, searched goal, lift), proper rotations, a collision-free executed trajectory that the
+judge says picks the shoe; failures with reasons; plus the config, goal pose, waypoint spreading
+and rotation sampling on their own."""
 
 import dataclasses
 import itertools
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ptpnet_core import expert, rrt, se3
+from ptpnet_core import expert, judge, rrt, se3
 from ptpnet_core.catalog import GENERATED_FAMILIES, resolve_shoe, scan_names
 from ptpnet_core.errors import ConfigError, GeometryError, ShoeFormatError
 from ptpnet_core.shoe import ShoeGoal
@@ -46,7 +47,8 @@ def test_a_real_scan_is_among_the_test_shoes():
 
 
 @pytest.mark.parametrize("name", SHOES)
-def test_expert_plans_a_free_hooking_trajectory(name, config, shoes_and_checkers):
+def test_expert_plans_a_free_hooking_trajectory_that_picks_its_shoe(name, config,
+                                                                     shoes_and_checkers):
     shoe, checker = shoes_and_checkers(name)
     plan = expert.plan_expert(shoe, config, seed=0, checker=checker)
     assert plan.status == "success", plan.reason
@@ -54,13 +56,28 @@ def test_expert_plans_a_free_hooking_trajectory(name, config, shoes_and_checkers
     assert W.shape == (9, 4, 4)
     assert se3.is_rotation(W[:, :3, :3], tol=1e-9).all()
     np.testing.assert_allclose(W[0], expert.start_pose(shoe, config), atol=1e-12)
-    T_goal = expert.goal_pose(shoe)
-    np.testing.assert_allclose(W[7], T_goal, atol=1e-12)
-    np.testing.assert_allclose(W[8, :3, :3], T_goal[:3, :3], atol=1e-12)
-    np.testing.assert_allclose(W[8, :3, 3], T_goal[:3, 3] + [0, 0, 0.20], atol=1e-12)
-    # The catch point sits at the annotated goal with the finger along the annotation.
-    np.testing.assert_allclose(W[7, :3, 3], shoe.goal.position, atol=1e-12)
-    np.testing.assert_allclose(W[7, :3, 0], shoe.goal.finger_direction, atol=1e-12)
+    # The goal is one of the shoe's searched goals (the best one unless the judge turned it
+    # down), within the search box around the annotation; the lift rises straight from it.
+    search = checker.goal_search(shoe, config)
+    if not search.candidates:  # a tight opening: planned at the narrow margin
+        assert "at the narrow margin" in plan.goal
+        search = checker.goal_search(shoe, dataclasses.replace(
+            config, clearance_margin_m=config.narrow_clearance_margin_m))
+    tried = search.candidates[:plan.goals_tried]
+    assert any(np.array_equal(plan.goal_S, c.T_S_E) for c in tried)
+    np.testing.assert_allclose(W[7], plan.goal_S, atol=1e-12)
+    np.testing.assert_allclose(W[8, :3, :3], plan.goal_S[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(W[8, :3, 3], plan.goal_S[:3, 3] + [0, 0, 0.20], atol=1e-12)
+    offset = W[7, :3, 3] - shoe.goal.position
+    along = float(offset @ shoe.goal.finger_direction)
+    assert min(config.goal_along_finger_m) - 1e-9 <= along <= max(config.goal_along_finger_m)
+    assert abs(offset[2] - along * shoe.goal.finger_direction[2]) <= 0.015 + 1e-9
+    # The judge, run here on the waypoints, picks the shoe, as the plan says it did.
+    assert plan.verdict is not None and plan.verdict.success, plan.verdict
+    path = judge.densify_waypoints(W, checker.hook, checker.judge_config.max_step_m)
+    again = judge.judge_pick(shoe, np.eye(4), path, checker.hook, checker.judge_config,
+                             sdf=checker.judge_sdf)
+    assert again.outcome == judge.Outcome.PICKED, again.message
     # The executed trajectory, re-interpolated here with se3 (not the planner's samples), finely
     # (no hook point moves more than 1 mm between samples): free before the lift...
     approach = checker.collision.path_poses(W[:8], step_m=0.001)
@@ -76,6 +93,7 @@ def test_expert_plans_a_free_hooking_trajectory(name, config, shoes_and_checkers
     out = plan.to_json()
     assert out["status"] == "success" and len(out["waypoints"]) == 9
     assert all(len(w) == 12 for w in out["waypoints"])
+    assert out["verdict"]["outcome"] == "picked"
     np.testing.assert_allclose(se3.waypoints_to_matrices(np.array(out["waypoints"])), W,
                                atol=1e-9)
     assert plan.collision_checks > 0 and plan.plan_time_s > 0
@@ -88,15 +106,30 @@ def test_same_seed_same_plan(config, shoes_and_checkers):
     assert a.success
     np.testing.assert_array_equal(a.waypoints_S, b.waypoints_S)
     np.testing.assert_array_equal(a.rrt_path_S, b.rrt_path_S)
+    # The second plan used the search the first one left on the checker.
+    assert b.goal_search_s < 0.01
 
 
 def test_goal_inside_the_material_is_reported_not_planned(config, shoes_and_checkers):
     shoe, checker = shoes_and_checkers("pump_000")
     in_sole = dataclasses.replace(
         shoe, goal=ShoeGoal(np.r_[0.0, 0.0, shoe.params["insole_z_m"] / 2], [1.0, 0, 0]))
-    plan = expert.plan_expert(in_sole, config, 0, checker)
+    unsearched = dataclasses.replace(config, goal_search=False)
+    plan = expert.plan_expert(in_sole, unsearched, 0, checker)
     assert plan.status == "goal_in_collision" and "goal" in plan.reason
     assert plan.waypoints_S.shape == (0, 4, 4) and plan.iterations == 0
+
+
+def test_a_goal_with_no_picking_pose_near_it_says_why(config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers("pump_000")
+    _, hi = shoe.mesh.bounds()
+    beside = dataclasses.replace(shoe, goal=ShoeGoal([0.0, hi[1] + 0.06, 0.05], [1.0, 0, 0]))
+    plan = expert.plan_expert(beside, config, 0, checker)
+    assert plan.status == "no_goal" and plan.iterations == 0 and plan.verdict is None
+    n = len(config.goal_along_finger_m) * len(config.goal_height_m) * len(
+        config.goal_pitch_down_deg) * len(config.goal_yaw_deg)
+    assert f"no goal pose among the {n} around the annotation picks the shoe" in plan.reason
+    assert "is outside the cavity" in plan.reason
 
 
 def test_goal_pose_follows_the_finger_and_keeps_z_up():
@@ -177,6 +210,13 @@ def test_config_is_validated_with_named_fields(tmp_path, config):
         dataclasses.replace(config, n_waypoints=2)
     with pytest.raises(ConfigError, match=r"planner\.goal_bias must lie in"):
         dataclasses.replace(config, goal_bias=1.5)
+    with pytest.raises(ConfigError, match=r"planner\.goal_pitch_down_deg must be a non-empty "
+                                          r"list of numbers in \[0, 60\], got \[-5\]"):
+        dataclasses.replace(config, goal_pitch_down_deg=[-5])
+    with pytest.raises(ConfigError, match=r"planner\.goal_yaw_deg must be a non-empty list"):
+        dataclasses.replace(config, goal_yaw_deg=[])
+    with pytest.raises(ConfigError, match=r"planner\.goal_search must be true or false"):
+        dataclasses.replace(config, goal_search="yes")
     path = tmp_path / "planner.yaml"
     path.write_text("step_m: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
@@ -184,6 +224,9 @@ def test_config_is_validated_with_named_fields(tmp_path, config):
     path.write_text("step_m: 0.03\ntime_limit_s: 1.5\n")
     loaded = expert.load_expert_config(path)
     assert loaded.step_m == 0.03 and loaded.time_limit_s == 1.5 and loaded.n_waypoints == 9
+    # Grids read from YAML lists become tuples, and go back out as lists.
+    assert expert.ExpertConfig.from_dict(loaded.to_dict()) == loaded
+    assert isinstance(loaded.to_dict()["goal_yaw_deg"], list)
     # The shipped file holds exactly the dataclass's fields.
     assert expert.load_expert_config().to_dict().keys() == config.to_dict().keys()
     # The guarantee: margin − L·δ/2 = −tolerance for the resolution the config derives.
