@@ -1,15 +1,34 @@
 """The RRT expert (paper, Methods, "RRT Trajectory Generation"): a 9-waypoint hooking trajectory
-of the hook frame E in the shoe frame S, from a fixed start near the shoe to the annotated goal
-inside it, then a lift.
+of the hook frame E in the shoe frame S, from a fixed start near the shoe to a goal inside it,
+then a lift.
 
 Pipeline. The start pose is fixed relative to the shoe (``start_height_m`` above the table,
-``start_behind_heel_m`` behind the heel, finger along +x, shaft vertical). The goal pose comes
-from the shoe's annotation and the hook (``goal_pose``: E's origin, the catch point, at
-``goal.position``, x along ``goal.finger_direction``, z as close to up as is orthogonal to x).
-A bidirectional RRT (``rrt.rrt_connect``: Kuffner's SE(3) sampling and metric, 10 % goal bias)
-plans a free path between them against the shoe's signed-distance grid and the table, shortcut
-smoothing (100 iterations) straightens it, and greedy vertex pruning drops the vertices that a
-free straight edge makes unnecessary.
+``start_behind_heel_m`` behind the heel, finger along +x, shaft vertical). The goal pose is
+derived from the shoe's one annotation (``goal_pose``: E's origin, the catch point, at
+``goal.position``, x along ``goal.finger_direction``, z as close to up as is orthogonal to x) by
+the goal search of ``goal_search``: a deterministic grid of poses around it (along the finger,
+up and down, finger pitched down, small yaw), each judged with the judge's own criteria as "goal,
+then a straight lift", at the shoe's placement and at Experiment 1's placement errors, the best
+first (the annotated pose itself whenever it already holds well). The search runs once per shoe
+and is kept on the ``ShoeChecker``. A bidirectional RRT (``rrt.rrt_connect``: Kuffner's SE(3)
+sampling and metric, 10 % goal bias) plans a free path from the start to the best goal against
+the shoe's signed-distance grid and the table, shortcut smoothing (100 iterations) straightens
+it, and greedy vertex pruning drops the vertices that a free straight edge makes unnecessary.
+
+Verification. The 9 waypoints are checked for collisions (below), then for robustness: the
+approach is sampled at the judge's step with the shoe moved by each placement error of
+``goal_search.ROBUST_PLACEMENTS``; where it would go deeper into the shoe than the judge allows
+(less half a millimetre), the RRT plans again, up to ``robust_replans`` times. Then
+``judge.judge_pick`` judges the densified trajectory with the shoe at its own pose. A trajectory
+that does not pick the shoe gives way to a plan to the next-best goal (up to ``goal_tries``),
+within the time budget; the plan carries the verdict. Statuses say why a plan failed: the RRT's,
+``too_many_vertices``, ``trajectory_in_collision``, ``no_goal`` (the search found no goal pose
+that picks: its reason counts the candidates by failed criterion) and ``not_picked``.
+
+Margins. Poses are free at ``clearance_margin_m`` (4 mm: Experiment 1 places the shoe with a
+few millimetres of error, and an approach that grazes the collar at the judge's 2 mm tolerance
+scrapes it there). A shoe whose opening leaves no goal at that margin is planned at
+``narrow_clearance_margin_m`` instead (its goal line says so).
 
 Waypoints: how the paper's "one lift waypoint 20 cm above the goal" and "9 evenly spaced
 waypoints from the smoothed trajectory" are read here. The executed trajectory is the piecewise
@@ -18,7 +37,7 @@ interpolation between consecutive waypoints (translation linear, rotation slerp,
 reaches the goal, not merely the smoothed path:
 
 - waypoint 9 is the lift: the goal pose raised by ``lift_height_m`` in z of S;
-- waypoint 8 is the goal pose itself;
+- waypoint 8 is the goal pose itself (the searched goal);
 - waypoints 1..8 lie on the smoothed approach path, 1 = start, 8 = goal, *every vertex of the
   smoothed path among them* (so interpolating between them traces the smoothed path exactly, a
   sub-edge of an interpolated edge being the same motion), and the remaining ones inserted along
@@ -41,9 +60,10 @@ argument in ``rrt`` every planned edge then has clearance ≥ m − L·δ/2 = �
 Arc length is the motion bound ``|Δt| + r·Δθ`` with r the hook's largest radius (``rrt``).
 
 Collision geometry. A ``HookCollisionChecker`` over the shoe's ``SignedDistanceGrid``; building
-the grid takes seconds, so grids are cached on disk (``sdf_cache_dir()``) under a hash of the
-mesh and grid settings. ``plan_time_s`` counts planning only (RRT, smoothing, waypoints,
-verification), not building or loading the grid.
+the grid takes seconds, so grids are cached on disk (``sdf.cached_grid``) under a hash of the
+mesh and grid settings. ``plan_time_s`` counts planning (RRT, smoothing, waypoints, all
+verification including the judge), not building or loading the grid nor the per-shoe goal
+search (``goal_search_s``).
 
 Rotation sampling. ``rotation_sampling: uniform`` is the paper's (Kuffner's uniform SO(3)).
 ``near_goal`` draws rotations uniformly (Haar measure) from the ball of ``max_rotation_deg``
