@@ -215,8 +215,13 @@ def test_ingest_accepts_a_sensor_data_publisher(rig_of, frame):
     # A reliable request gets nothing from a best-effort publisher: the camera subscriptions
     # notice and re-subscribe best effort (matching is what IngestProbe waits for).
     probe = IngestProbe(rig, sensor_data=True)
-    assert all(s.switched and s.subscription.qos_profile.reliability
-               == ReliabilityPolicy.BEST_EFFORT for s in rig.node.subs)
+    # The graph counts an incompatible subscription as present, so matching alone does not
+    # mean the switch has happened yet: wait for it (bounded), then for the new match.
+    rig.spin_until(lambda: all(s.switched for s in rig.node.subs),
+                   "the camera subscriptions to switch to best effort")
+    rig.wait_matched()
+    assert all(s.subscription.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+               for s in rig.node.subs)
     probe.send(camera_msgs(frame, 0))
     probe.wait_outputs(1)
     assert same_stamp(probe.gray[0].header.stamp, stamp(0))
