@@ -48,7 +48,7 @@ STAGES = (("image_to_trajectory", "image → trajectory"),
           ("execution", "execution"),
           ("judge", "judge"))
 #: Longest wait for the camera-frame trajectory once its robot-frame copy is here, seconds.
-CAMERA_COPY_WAIT_S = 0.5
+CAMERA_COPY_WAIT_S = 2.0
 #: Messages kept per topic for the waiting call (a few seconds of trajectories at 30 Hz).
 INBOX_SIZE = 64
 
