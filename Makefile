@@ -14,8 +14,10 @@ $(STAMP): setup.py package.xml
 
 setup: $(STAMP)
 
+# The main job: the simulated cell (every node its own process) picking shoes with the shipped
+# models; prints the success rate and the per-stage latencies.
 demo: $(STAMP)
-	$(VENV)/bin/ptpnet demo --out out/demo
+	$(VENV)/bin/ptpnet cell --picks 20 --seed 0
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -32,9 +32,11 @@ Choices:
   so ``CameraSubscription`` watches for exactly that mismatch and re-subscribes best effort,
   saying so in the log.
 * ``IMAGE`` (every image ptpnet publishes, and ptpnet's own subscriptions to them): reliable,
-  volatile, keep last 5: matches reliable and best-effort subscribers (RViz either way), and
-  between ptpnet's nodes no frame is lost on the way and stamps arrive in order. Depth 5 is a
-  sixth of a second at 30 Hz: enough to ride out a scheduling hiccup, never a backlog.
+  volatile, keep last 1: matches reliable and best-effort subscribers (RViz either way), and
+  between ptpnet's nodes stamps arrive in order. Keep last 1 because a stage slower than the
+  camera must work on the newest frame, not queue old ones: with keep last 5 the latency
+  benchmark on this 2-core machine measured a median 255 ms from image stamp to trajectory at
+  22 Hz, five frames of queueing (see the closing figures in the README for the depth-1 run).
 * ``LATCHED`` (results a late joiner must still get: the trajectory, the robot-frame
   trajectory, the simulated scene): reliable, transient local, keep last 1. A subscriber that
   wants the last result on joining must also ask transient local; a volatile one still
@@ -76,7 +78,7 @@ from rclpy.subscription import Subscription
 CAMERA_SUBSCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                                  reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.VOLATILE)
-IMAGE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+IMAGE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,

@@ -388,7 +388,7 @@ def test_qos_profiles_are_the_documented_choices():
     from ptpnet_ros import qos
 
     assert qos.describe(qos.CAMERA_SUBSCRIPTION) == "reliable, volatile, keep_last 5"
-    assert qos.describe(qos.IMAGE) == "reliable, volatile, keep_last 5"
+    assert qos.describe(qos.IMAGE) == "reliable, volatile, keep_last 1"
     assert qos.describe(qos.LATCHED) == "reliable, transient_local, keep_last 1"
     assert qos.LATCHED.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert qos.DIAGNOSTICS.reliability == ReliabilityPolicy.RELIABLE

@@ -1,7 +1,7 @@
-"""``ptpnet demo``: the README's main job.
+"""``ptpnet demo``: a tour of the simulated shoe world, with pictures.
 
-Until the simulated cell exists it shows the simulated shoe world end to end: for a generated
-shoe and a real scan it writes a sheet of renders and captures the turntable rig's 216 views.
+For a generated shoe and a real scan it writes a sheet of renders and captures the turntable
+rig's 216 views. (The README's main job is ``ptpnet cell``: the simulated cell picking shoes.)
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ DEFAULT_SHOES = ("sneaker_000", "11pro_SL_TRX_FG")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job: render and capture shoes, write pictures",
+    p = sub.add_parser("demo", help="tour the simulated shoe world: render and capture shoes",
                        description=__doc__)
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory")
     p.add_argument("--shoes", nargs="+", default=list(DEFAULT_SHOES), metavar="NAME",
