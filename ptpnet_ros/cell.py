@@ -27,6 +27,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -366,33 +367,43 @@ def print_figures(figures: dict) -> None:
           + ", ".join(f"{k} {v['returncode']}" for k, v in figures["shutdown"].items()))
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ptpnet_ros.cell",
-                                     description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
+def run_graph_command(prog: str, name: str, doc: str, add_args: Callable, run: Callable,
+                      show: Callable, argv: list[str] | None = None) -> int:
+    """The ``main()`` of a command that runs node processes (the cell, the latency benchmark):
+    parse ``argv``, make SIGTERM stop it like Ctrl-C (every node is stopped either way), run,
+    then print the figures as JSON with ``--json`` or with ``show``.
+
+    :returns: 0, 1 on a ``PtpnetError`` (one line on stderr), 130 when interrupted.
+    """
+    parser = argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
+    add_args(parser)
     args = parser.parse_args(argv)
 
     def terminate(signum, frame):
         raise KeyboardInterrupt
 
-    # A SIGTERM (from `ptpnet cell`, a test or a supervisor) stops the cell like a Ctrl-C.
+    # A SIGTERM (from `ptpnet cell`, a test or a supervisor) stops the run like a Ctrl-C.
     signal.signal(signal.SIGTERM, terminate)
     try:
-        figures = run_cell(args, progress=lambda line: print(line, file=sys.stderr,
-                                                             flush=True))
+        figures = run(args, progress=lambda line: print(line, file=sys.stderr, flush=True))
     except PtpnetError as exc:
-        print(f"ptpnet cell: error: {exc}", file=sys.stderr)
+        print(f"{name}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("ptpnet cell: interrupted; every node was stopped", file=sys.stderr)
+        print(f"{name}: interrupted; every node was stopped", file=sys.stderr)
         return 130
     if args.json:
         from ptpnet_core.cli.output import print_json
 
         print_json(figures)
     else:
-        print_figures(figures)
+        show(figures)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_graph_command("python -m ptpnet_ros.cell", "ptpnet cell", __doc__, add_arguments,
+                             run_cell, print_figures, argv)
 
 
 if __name__ == "__main__":

@@ -33,8 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ptpnet_core.errors import PtpnetError
-from ptpnet_ros.cell import READY, CellError, NodeProcesses, parse_param, stats
+from ptpnet_ros.cell import (
+    READY,
+    CellError,
+    NodeProcesses,
+    parse_param,
+    run_graph_command,
+    stats,
+)
 
 BENCH_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_to_robot",
                "trajectory_streamer", "sim_arm")
@@ -221,38 +227,19 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     }
 
 
+def print_figures(figures: dict) -> None:
+    from ptpnet_core.cli.output import print_table
+
+    print_table([{"figure": k, "value": v} for k, v in figures.items()
+                 if not isinstance(v, (dict, list))])
+    for key in ("image_to_trajectory_ms", "image_to_robot_ms", "first_setpoint_ms",
+                "latency_trend", "executions"):
+        print(f"{key}: {figures[key]}")
+
+
 def main(argv: list[str] | None = None) -> int:
-    import signal
-
-    parser = argparse.ArgumentParser(prog="python -m ptpnet_ros.latency_bench",
-                                     description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-
-    def terminate(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, terminate)
-    try:
-        figures = run_bench(args, progress=lambda line: print(line, file=sys.stderr,
-                                                              flush=True))
-    except PtpnetError as exc:
-        print(f"latency bench: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("latency bench: interrupted; every node was stopped", file=sys.stderr)
-        return 130
-    from ptpnet_core.cli.output import print_json, print_table
-
-    if args.json:
-        print_json(figures)
-    else:
-        print_table([{"figure": k, "value": v} for k, v in figures.items()
-                     if not isinstance(v, (dict, list))])
-        for key in ("image_to_trajectory_ms", "image_to_robot_ms", "first_setpoint_ms",
-                    "latency_trend", "executions"):
-            print(f"{key}: {figures[key]}")
-    return 0
+    return run_graph_command("python -m ptpnet_ros.latency_bench", "latency bench", __doc__,
+                             add_arguments, run_bench, print_figures, argv)
 
 
 if __name__ == "__main__":
