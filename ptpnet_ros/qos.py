@@ -172,21 +172,6 @@ class CameraSubscription:
             msg_type, topic, callback, qos, callback_group=callback_group,
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._incompatible),
             qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
-        # The incompatible-QoS event does not always fire (seen in a fresh-clone CI run: one of
-        # three subscriptions never switched in 20 s), so the graph is also polled for a
-        # best-effort publisher, twice a second, until the switch has happened.
-        self._poll_timer = None
-        if self.subscription.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-            self._poll_timer = node.create_timer(0.5, self._poll_graph,
-                                                 callback_group=callback_group)
-
-    def _poll_graph(self) -> None:
-        if self.switched:
-            self._node.destroy_timer(self._poll_timer)
-            return
-        infos = self._node.get_publishers_info_by_topic(self.subscription.topic_name)
-        if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
-            self._request_swap()
 
     def _incompatible(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
         sub = self.subscription
@@ -195,10 +180,6 @@ class CameraSubscription:
                 sub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
             _log_incompatible(self._node, sub, info)
             return
-        self._request_swap()
-
-    def _request_swap(self) -> None:
-        sub = self.subscription
         if self._swap_timer is None:
             self._node.get_logger().warning(
                 f"a best-effort (sensor data) publisher appeared on {sub.topic_name}; "
