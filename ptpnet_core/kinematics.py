@@ -484,8 +484,8 @@ class RobotModel:
         self._pin.framesForwardKinematics(self.model, self.data, q)
         return (self._T_base_world * self.data.oMf[self.tool_frame_id]).homogeneous
 
-    def fk_batch(self, Q: np.ndarray) -> np.ndarray:
-        """(K, 4, 4) T_base_E for joint rows Q (K, 6).
+    def _joint_rows(self, Q: np.ndarray) -> np.ndarray:
+        """``Q`` as float (K, nq) rows.
 
         :raises GeometryError: on a wrong shape or non-finite joints.
         """
@@ -495,6 +495,14 @@ class RobotModel:
                                 f"{Q.shape}")
         if not np.isfinite(Q).all():
             raise GeometryError("joint rows Q contain NaN or inf")
+        return Q
+
+    def fk_batch(self, Q: np.ndarray) -> np.ndarray:
+        """(K, 4, 4) T_base_E for joint rows Q (K, 6).
+
+        :raises GeometryError: on a wrong shape or non-finite joints.
+        """
+        Q = self._joint_rows(Q)
         out = np.empty((len(Q), 4, 4))
         pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
         for k, q in enumerate(Q):
@@ -509,12 +517,7 @@ class RobotModel:
 
         :raises GeometryError: on a wrong shape or non-finite joints.
         """
-        Q = np.asarray(Q, dtype=np.float64)
-        if Q.ndim != 2 or Q.shape[1] != self.model.nq:
-            raise GeometryError(f"joint rows Q must have shape (K, {self.model.nq}), got "
-                                f"{Q.shape}")
-        if not np.isfinite(Q).all():
-            raise GeometryError("joint rows Q contain NaN or inf")
+        Q = self._joint_rows(Q)
         pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
         out = np.empty((len(Q), 3))
         for k, q in enumerate(Q):
