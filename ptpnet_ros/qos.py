@@ -156,12 +156,19 @@ class CameraSubscription:
     one-shot timer replaces the subscription (it cannot be destroyed inside its own event
     callback). A reliable publisher still matches the best-effort subscription afterwards.
 
+    The event alone is not enough: in a busy test run one of three subscriptions never got it
+    (the event is raised once, at discovery). So the graph is also polled every
+    ``poll_period_s`` for a best-effort publisher on the topic, until the switch has happened.
+    The poll is a graph query, not a message: it costs microseconds, and a poll racing the
+    context's shutdown is ignored instead of raising out of the executor.
+
     :param qos: the requested profile, normally ``CAMERA_SUBSCRIPTION``.
     """
 
     def __init__(self, node: Node, msg_type: type, topic: str, callback: Callable,
                  qos: QoSProfile = CAMERA_SUBSCRIPTION,
-                 callback_group: CallbackGroup | None = None) -> None:
+                 callback_group: CallbackGroup | None = None,
+                 poll_period_s: float = 1.0) -> None:
         self._node = node
         self._msg_type = msg_type
         self._callback = callback
@@ -172,6 +179,27 @@ class CameraSubscription:
             msg_type, topic, callback, qos, callback_group=callback_group,
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._incompatible),
             qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
+        self._poll_timer = None
+        if self.subscription.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+            self._poll_timer = node.create_timer(poll_period_s, self._poll_graph,
+                                                 callback_group=callback_group)
+
+    def _poll_graph(self) -> None:
+        if self.switched or self._swap_timer is not None:
+            self._stop_polling()
+            return
+        try:
+            infos = self._node.get_publishers_info_by_topic(self.subscription.topic_name)
+        except RuntimeError:
+            # rclpy's RCLError / InvalidHandle: the node or context is going away.
+            return
+        if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
+            self._request_swap()
+
+    def _stop_polling(self) -> None:
+        if self._poll_timer is not None:
+            self._node.destroy_timer(self._poll_timer)
+            self._poll_timer = None
 
     def _incompatible(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
         sub = self.subscription
@@ -180,6 +208,10 @@ class CameraSubscription:
                 sub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
             _log_incompatible(self._node, sub, info)
             return
+        self._request_swap()
+
+    def _request_swap(self) -> None:
+        sub = self.subscription
         if self._swap_timer is None:
             self._node.get_logger().warning(
                 f"a best-effort (sensor data) publisher appeared on {sub.topic_name}; "
@@ -189,6 +221,7 @@ class CameraSubscription:
 
     def _swap(self) -> None:
         self._node.destroy_timer(self._swap_timer)
+        self._stop_polling()
         old = self.subscription
         profile = QoSProfile(history=old.qos_profile.history, depth=old.qos_profile.depth,
                              reliability=ReliabilityPolicy.BEST_EFFORT,
