@@ -665,7 +665,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
             return segmenter.predict(frame.gray, frame.depth_m)
 
     def trajectory_fn(frame, mask):
-        return predictor.predict(frame.gray, frame.depth_m, mask)
+        return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
 
     setup = load_setup(config)
     names = shoe_set(shoes, setup)

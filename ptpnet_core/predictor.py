@@ -15,10 +15,10 @@ from torch import nn
 
 from ptpnet_core import se3
 from ptpnet_core.checkpoint import build_model, load_checkpoint
-from ptpnet_core.errors import PtpnetError
-from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig
+from ptpnet_core.errors import CameraError, PtpnetError
+from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig, prepare_inputs
 from ptpnet_core.models.unet import UNet, UNetConfig
-from ptpnet_core.preprocess import check_images, preprocess, preprocess_unet
+from ptpnet_core.preprocess import check_images, preprocess_unet
 
 
 class InferenceError(PtpnetError, ValueError):
@@ -75,13 +75,15 @@ class TrajectoryPredictor:
         """:raises CheckpointError: when ``path`` is not a PtPNet checkpoint."""
         return cls(build_model(load_checkpoint(path, kind="ptpnet")), device)
 
-    def predict(self, gray_u8: np.ndarray, depth_m: np.ndarray,
-                mask: np.ndarray) -> np.ndarray:
+    def predict(self, gray_u8: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
+                K: np.ndarray | None = None) -> np.ndarray:
         """Trajectory for one frame.
 
         :param gray_u8: ``(H, W)`` uint8 grayscale.
         :param depth_m: ``(H, W)`` float depth in metres aligned to it; 0/NaN/inf = no reading.
         :param mask: ``(H, W)`` bool shoe mask (True = shoe); must not be empty.
+        :param K: ``(3, 3)`` intrinsics of these images; required when the model is anchored
+            (``config.input_mode == "shoe_crop"``), ignored otherwise.
         :returns: ``(N, 4, 4)`` float64 ``T_camera_E`` per waypoint (camera optical frame,
             metres), each rotation projected onto SO(3).
         :raises InferenceError: on a bad input or a non-finite network output.
@@ -91,15 +93,31 @@ class TrajectoryPredictor:
         if not mask.any():
             raise InferenceError("mask is empty: no shoe pixels to predict a trajectory from")
         c = self.config
-        x = preprocess(gray_u8, depth_m, mask, c.input_size, c.gray_divisor, c.depth_divisor_m)
-        return self.predict_preprocessed(x["gray"][None], x["depth"][None])[0]
+        if c.anchored:
+            if K is None:
+                raise InferenceError(f"this model (input_mode {c.input_mode!r}) needs the "
+                                     "camera intrinsics K of the frame")
+            K = np.asarray(K, dtype=np.float64)
+            if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+                raise InferenceError(f"K must be a finite (3, 3) intrinsic matrix with positive "
+                                     f"focal lengths, got {K.tolist()}")
+        try:
+            x = prepare_inputs(c, torch.from_numpy(gray_u8)[None],
+                               torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None],
+                               torch.from_numpy(mask)[None],
+                               None if K is None else torch.from_numpy(K))
+        except CameraError as exc:
+            raise InferenceError(str(exc)) from None
+        return self.predict_preprocessed(x["gray"], x["depth"], x.get("anchor"))[0]
 
     def predict_preprocessed(self, gray: np.ndarray | torch.Tensor,
-                             depth: np.ndarray | torch.Tensor) -> np.ndarray:
-        """Trajectories for a batch already through ``preprocess``/``preprocess_batch``.
+                             depth: np.ndarray | torch.Tensor,
+                             anchor: np.ndarray | torch.Tensor | None = None) -> np.ndarray:
+        """Trajectories for a batch already through ``models.ptpnet.prepare_inputs``.
 
         :param gray: ``(B, 1, h, w)`` float32 at ``config.input_size``.
         :param depth: ``(B, 1, h, w)`` float32.
+        :param anchor: ``(B, 3)`` metres, for anchored models only.
         :returns: ``(B, N, 4, 4)`` float64 ``T_camera_E`` with rotations projected onto SO(3).
         :raises InferenceError: on a wrong shape or a non-finite network output.
         """
@@ -111,10 +129,16 @@ class TrajectoryPredictor:
         if gray.shape[0] != depth.shape[0]:
             raise InferenceError(f"gray and depth batches differ in size: {gray.shape[0]} vs "
                                  f"{depth.shape[0]}")
+        anchor_t = None
+        if self.config.anchored:
+            if anchor is None or tuple(anchor.shape) != (gray.shape[0], 3):
+                raise InferenceError(f"this model needs an anchor of shape ({gray.shape[0]}, 3), "
+                                     f"got {None if anchor is None else tuple(anchor.shape)}")
+            anchor_t = torch.as_tensor(anchor, dtype=torch.float32).to(self.device)
         gray_t, depth_t = (torch.as_tensor(x, dtype=torch.float32).to(self.device).contiguous(
             memory_format=torch.channels_last) for x in (gray, depth))
         with torch.inference_mode():
-            raw = self.model(gray_t, depth_t).double().cpu().numpy()
+            raw = self.model(gray_t, depth_t, anchor_t).double().cpu().numpy()
         if not np.isfinite(raw).all():
             raise InferenceError("the network produced NaN or inf; the weights are broken or the "
                                  "input is far outside the training range")

@@ -208,3 +208,127 @@ def preprocess_unet(gray_u8: np.ndarray, depth_m: np.ndarray, size: tuple[int, i
         torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None], size,
         None if mask is None else torch.from_numpy(mask)[None], gray_divisor, depth_divisor_m)
     return {k: v[0].numpy() for k, v in batch.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Shoe-centred input (``PtPNetConfig.input_mode = "shoe_crop"``; beyond the paper)
+#
+# The paper feeds the whole masked frame and regresses camera-frame positions outright, so the
+# network must read where the shoe is from where its pixels are. Here the depth image itself
+# gives that: the *anchor* a is the per-axis median of the shoe's back-projected depth points
+# (camera frame, metres; the median shrugs off mask pixels that bled onto the table). The
+# images are cropped to a square of ``crop_m`` metres at the anchor's depth centred on its
+# projection, so a shoe looks the same size wherever it stands; depth is given relative to a_z;
+# the network also gets a itself (so it still knows the viewing direction) and regresses
+# positions relative to a. What is left to learn is the shoe's shape and orientation.
+
+
+def shoe_anchor(depth_m: torch.Tensor, mask: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """Per-axis median of the shoe's back-projected depth points, ``(B, 3)`` metres.
+
+    :param depth_m: ``(B, 1, H, W)`` float metres (0 = no reading; NaN/inf cleaned already).
+    :param mask: ``(B, 1, H, W)`` bool.
+    :param K: ``(B, 3, 3)`` intrinsics of these images (pixel centres at integer coordinates).
+    :raises CameraError: when a sample's mask holds no pixel with a depth reading.
+    """
+    valid = mask & (depth_m > 0)
+    anchors = []
+    for b in range(depth_m.shape[0]):
+        v, u = torch.nonzero(valid[b, 0], as_tuple=True)
+        if v.numel() == 0:
+            raise CameraError(f"sample {b}: the shoe mask has no pixel with a depth reading, so "
+                              "the shoe cannot be located")
+        z = depth_m[b, 0, v, u].double()
+        k = K[b].double()
+        x = (u.double() - k[0, 2]) / k[0, 0] * z
+        y = (v.double() - k[1, 2]) / k[1, 1] * z
+        anchors.append(torch.stack([x.median(), y.median(), z.median()]))
+    return torch.stack(anchors).float()
+
+
+def _crop_box(anchor: torch.Tensor, k: torch.Tensor, crop_m: float) -> tuple[int, int, int, int]:
+    """Integer (u0, v0, width, height) of the ``crop_m`` square at the anchor."""
+    x, y, z = (float(c) for c in anchor)
+    fx, fy, cx, cy = float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])
+    w = max(1, round(crop_m * fx / z))
+    h = max(1, round(crop_m * fy / z))
+    u0 = round(fx * x / z + cx - (w - 1) / 2)
+    v0 = round(fy * y / z + cy - (h - 1) / 2)
+    return u0, v0, w, h
+
+
+def _crop(x: torch.Tensor, u0: int, v0: int, w: int, h: int) -> torch.Tensor:
+    """``x (C, H, W)`` cut to ``(C, h, w)`` from (u0, v0); outside the image is 0."""
+    out = torch.zeros((x.shape[0], h, w), dtype=x.dtype, device=x.device)
+    H, W = x.shape[-2:]
+    su0, sv0, su1, sv1 = max(u0, 0), max(v0, 0), min(u0 + w, W), min(v0 + h, H)
+    if su1 > su0 and sv1 > sv0:
+        out[:, sv0 - v0:sv1 - v0, su0 - u0:su1 - u0] = x[:, sv0:sv1, su0:su1]
+    return out
+
+
+def preprocess_crop_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor,
+                          K: torch.Tensor, size: tuple[int, int], crop_m: float,
+                          depth_range_m: float, gray_divisor: float = GRAY_DIVISOR
+                          ) -> dict[str, torch.Tensor]:
+    """Shoe-centred PtPNet inputs for a batch (see the section comment above).
+
+    Each crop is resized with the same masked area average as ``preprocess_batch``; shoe
+    pixels' depth becomes ``1 + (z − a_z) / depth_range_m`` (0 stays "not shoe / no reading").
+
+    :param gray, depth_m, mask: as ``preprocess_batch``.
+    :param K: ``(3, 3)`` or ``(B, 3, 3)`` intrinsics of the images as given.
+    :param size: network input (h, w).
+    :param crop_m: side of the crop square in metres at the anchor's depth.
+    :param depth_range_m: depth offset from the anchor that moves the input by 1.
+    :returns: ``gray (B,1,h,w)``, ``depth (B,1,h,w)`` float32 and ``anchor (B,3)`` metres.
+    :raises CameraError: on mismatched shapes, a bad K or size, or a mask without depth.
+    """
+    size = _check_size(size)
+    gray, depth, mask = (_as_batch(gray, "gray"), _as_batch(depth_m, "depth"),
+                         _as_batch(mask, "mask"))
+    if not gray.shape == depth.shape == mask.shape:
+        raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
+                          f"{tuple(depth.shape)}, {tuple(mask.shape)}")
+    B = gray.shape[0]
+    K = torch.as_tensor(K, dtype=torch.float64, device=gray.device)
+    if K.shape == (3, 3):
+        K = K.expand(B, 3, 3)
+    if K.shape != (B, 3, 3) or not torch.isfinite(K).all() or (K[:, 0, 0] <= 0).any() \
+            or (K[:, 1, 1] <= 0).any():
+        raise CameraError(f"K must be (3, 3) or ({B}, 3, 3) intrinsics with positive focal "
+                          f"lengths, got shape {tuple(K.shape)}")
+    mask = mask.bool()
+    depth = _clean_depth(depth)
+    anchor = shoe_anchor(depth, mask, K)
+    grays, depths = [], []
+    for b in range(B):
+        box = _crop_box(anchor[b], K[b], crop_m)
+        g, d, m = (_crop(x[b], *box) for x in (gray.float(), depth, mask))
+        g_r, coverage = masked_area_resize(g[None], m[None], size)
+        valid = m & (d > 0)
+        rel = torch.where(valid, 1.0 + (d - anchor[b, 2]) / depth_range_m, torch.zeros_like(d))
+        d_r, _ = masked_area_resize(rel[None], valid[None], size)
+        keep = (coverage >= MASK_COVERAGE).float()
+        grays.append(g_r[0] * keep[0] / gray_divisor)
+        depths.append(d_r[0] * keep[0])
+    return {"gray": torch.stack(grays), "depth": torch.stack(depths), "anchor": anchor}
+
+
+def preprocess_crop(gray_u8: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray,
+                    size: tuple[int, int], crop_m: float, depth_range_m: float,
+                    gray_divisor: float = GRAY_DIVISOR) -> dict[str, np.ndarray]:
+    """Shoe-centred PtPNet inputs for one frame: ``gray (1,h,w)``, ``depth (1,h,w)``,
+    ``anchor (3,)``.
+
+    :raises CameraError: on a bad array, K or size, or a mask without depth.
+    """
+    check_images(gray_u8, depth_m, mask)
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise CameraError(f"K must be a (3, 3) intrinsic matrix, got shape {K.shape}")
+    batch = preprocess_crop_batch(torch.from_numpy(gray_u8)[None],
+                                  torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None],
+                                  torch.from_numpy(mask)[None], torch.from_numpy(K), size,
+                                  crop_m, depth_range_m, gray_divisor)
+    return {k: v[0].numpy() for k, v in batch.items()}

@@ -54,9 +54,9 @@ import yaml
 from ptpnet_core.errors import ConfigError
 from ptpnet_core.evaluate import mask_iou, pose_errors
 from ptpnet_core.losses import TrajectoryLossConfig, segmentation_loss, trajectory_loss
-from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig
+from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig, prepare_inputs
 from ptpnet_core.models.unet import UNet, UNetConfig
-from ptpnet_core.preprocess import preprocess_batch, preprocess_unet_batch
+from ptpnet_core.preprocess import preprocess_unet_batch
 
 KINDS = ("ptpnet", "unet")
 DEVICES = ("auto", "cpu", "cuda")
@@ -130,6 +130,10 @@ class TrainConfig:
     :param subset_fraction: fraction of the training views used, a seeded random subset fixed
         for the run (the paper's UNet: about 0.15).
     :param lr: Adam learning rate.
+    :param lr_milestones: optimiser steps at which the learning rate is multiplied by
+        ``lr_gamma`` (a step schedule that depends on the step count only, so resumes are
+        exact); empty for a constant rate (the paper's).
+    :param lr_gamma: the factor applied at each milestone.
     :param weight_decay: Adam's L2 weight decay.
     :param batch_size: samples per optimiser step over all processes (divisible by the world
         size).
@@ -160,6 +164,8 @@ class TrainConfig:
     loss: TrajectoryLossConfig | SegmentationLossConfig | None = None
     subset_fraction: float = 1.0
     lr: float = 1e-4
+    lr_milestones: tuple[int, ...] = ()
+    lr_gamma: float = 0.1
     weight_decay: float = 1e-4
     batch_size: int = 64
     epochs: int | None = 1000
@@ -211,6 +217,17 @@ class TrainConfig:
                               f"got {type(self.loss).__name__}")
         _number("subset_fraction", self.subset_fraction, 0.0, 1.0, low_open=True)
         _number("lr", self.lr, 0.0, 10.0, low_open=True)
+        if isinstance(self.lr_milestones, (str, bytes)) or not isinstance(
+                self.lr_milestones, (list, tuple)):
+            raise ConfigError(f"train.lr_milestones must be a list of step counts, got "
+                              f"{self.lr_milestones!r}")
+        for m in self.lr_milestones:
+            _integer("lr_milestones[]", m, 1)
+        if list(self.lr_milestones) != sorted(set(self.lr_milestones)):
+            raise ConfigError(f"train.lr_milestones must increase strictly, got "
+                              f"{list(self.lr_milestones)}")
+        object.__setattr__(self, "lr_milestones", tuple(self.lr_milestones))
+        _number("lr_gamma", self.lr_gamma, 0.0, 1.0, low_open=True)
         _number("weight_decay", self.weight_decay, 0.0, 1.0)
         _integer("batch_size", self.batch_size, 1, 1 << 20)
         _integer("epochs", self.epochs, 1, optional=True)
@@ -236,6 +253,7 @@ class TrainConfig:
         data = {f.name: getattr(self, f.name) for f in fields(self)}
         data["model"] = self.model.to_dict()
         data["val_splits"] = list(self.val_splits)
+        data["lr_milestones"] = list(self.lr_milestones)
         data["augment"] = None if self.augment is None else self.augment.to_dict()
         loss = asdict(self.loss)
         if loss.get("waypoint_weights") is not None:
@@ -290,10 +308,12 @@ def _model_config(kind: str, data) -> PtPNetConfig | UNetConfig:
     preset = data.pop("preset", None)
     try:
         if kind == "ptpnet":
-            if preset not in (None, "paper", "compact"):
-                raise ConfigError(f"train.model.preset must be 'paper' or 'compact', got "
-                                  f"{preset!r}")
-            base = PtPNetConfig.compact().to_dict() if preset == "compact" else {}
+            presets = {None: {}, "paper": {}, "compact": PtPNetConfig.compact().to_dict(),
+                       "compact_crop": PtPNetConfig.compact_crop().to_dict()}
+            if preset not in presets:
+                raise ConfigError(f"train.model.preset must be 'paper', 'compact' or "
+                                  f"'compact_crop', got {preset!r}")
+            base = presets[preset]
             return PtPNetConfig.from_dict({**base, **data})
         if preset is not None:
             raise ConfigError(f"train.model.preset is only for PtPNet, got {preset!r}")
@@ -390,8 +410,8 @@ def _loss_parts(kind: str, model, batch: dict, config: TrainConfig, device: torc
     mask = batch["mask"].to(device, non_blocking=True)
     c = config.model
     if kind == "ptpnet":
-        x = preprocess_batch(gray, depth, mask, c.input_size, c.gray_divisor, c.depth_divisor_m)
-        pred = model(x["gray"], x["depth"])
+        x = prepare_inputs(c, gray, depth, mask, batch["K"])
+        pred = model(x["gray"], x["depth"], x.get("anchor"))
         target = trajectory_vector(batch["trajectory"].to(device, non_blocking=True).float())
         parts = trajectory_loss(pred, target, config.loss)
         return {"loss": parts.total, "loss_translation": parts.translation,
@@ -781,6 +801,11 @@ class _Run:
             reason = None if int(code) == 0 else STOP_REASONS[int(code) - 1]
         return reason
 
+    def learning_rate(self) -> float:
+        """The rate of the step about to be taken (``lr`` after the milestones passed)."""
+        passed = sum(self.step >= m for m in self.config.lr_milestones)
+        return self.config.lr * self.config.lr_gamma ** passed
+
     def run(self) -> dict:
         from tqdm import tqdm
 
@@ -800,6 +825,8 @@ class _Run:
                                           self.device)
                 self.optimizer.zero_grad(set_to_none=True)
                 parts["loss"].backward()
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.learning_rate()
                 self.optimizer.step()
                 self.step += 1
                 self.offset += int(batch["gray"].shape[0])

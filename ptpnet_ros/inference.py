@@ -257,8 +257,8 @@ class InferenceNode(Node):
         gray = msg_to_image(gray_msg, ("mono8",))
         depth_m = msg_to_image(group["depth"], ("32FC1",))
         mask = msg_to_image(group["mask"], ("mono8",)) > 0
-        self._check_camera(info, gray.shape)
-        T_camera_E = self.predictor.predict(gray, depth_m, mask)
+        camera = self._check_camera(info, gray.shape)
+        T_camera_E = self.predictor.predict(gray, depth_m, mask, camera.K)
         stamp = gray_msg.header.stamp
         frame_id = gray_msg.header.frame_id or DEFAULT_FRAME
         self.pub_trajectory.publish(matrices_to_pose_array(T_camera_E, frame_id, stamp))
@@ -273,7 +273,9 @@ class InferenceNode(Node):
             self.stats.last_age_ms = age_ns * 1e-6
             self.stats.latencies_ms.append(latency_ms)
 
-    def _check_camera(self, info: CameraInfo, shape: tuple[int, ...]) -> None:
+    def _check_camera(self, info: CameraInfo, shape: tuple[int, ...]) -> PinholeCamera:
+        """The frame's camera, after checking it against the images and the training camera
+        (a mismatch in intrinsics is reported, not refused)."""
         try:
             camera = camera_info_to_camera(info)
         except ConversionError as exc:
@@ -289,7 +291,8 @@ class InferenceNode(Node):
                                               f"training camera's {theirs:.2f} by more than "
                                               f"{self.config.intrinsics_tolerance:.0%}: the "
                                               "trajectory may be off")
-                return
+                break
+        return camera
 
     def destroy_node(self) -> None:
         """Stop the worker (it finishes the frame it is on) before the node goes."""

@@ -206,10 +206,6 @@ def test_ingest_converts_and_keeps_the_colour_stamp(rig_of, frame):
     assert rig.node.frames_out == 3 and not rig.node.log.counts
 
 
-@pytest.mark.xfail(reason="known bug: in the full suite on a fresh clone the camera "
-                   "subscriptions' switch to best effort did not happen within 20 s (two CI "
-                   "runs); alone it passes. Open in the closing note; fix, then drop this mark",
-                   strict=False)
 def test_ingest_accepts_a_sensor_data_publisher(rig_of, frame):
     from rclpy.qos import ReliabilityPolicy
 
@@ -491,12 +487,12 @@ class GatedPredictor:
         self.gate = threading.Event()
         self.calls = 0
 
-    def predict(self, gray, depth, mask):
+    def predict(self, gray, depth, mask, K=None):
         self.calls += 1
         if self.calls == 1:
             self.entered.set()
             assert self.gate.wait(TIMEOUT_S), "the test never released the gate"
-        return self.inner.predict(gray, depth, mask)
+        return self.inner.predict(gray, depth, mask, K)
 
 
 def test_inference_never_builds_a_backlog(rig_of, frame, tmp_path):

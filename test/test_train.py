@@ -32,6 +32,7 @@ from ptpnet_core.train import (
 )
 
 TINY_PTPNET = PtPNetConfig.compact(input_size=(48, 64), features=16, hidden=(32,))
+TINY_CROP = PtPNetConfig.compact_crop(input_size=(48, 48), features=16, hidden=(32,))
 TINY_UNET = UNetConfig(input_size=(48, 64), base_channels=8, levels=3)
 
 
@@ -92,10 +93,14 @@ def test_config_errors_name_the_field(tmp_path):
         ({"val_splits": ["train"]}, r"train\.val_splits \['train'\] includes the training split"),
         ({"val_splits": ["test"]}, r"train\.val_splits\[\] must be one of"),
         ({"model": {"features": 0}}, r"train\.model: PtPNetConfig\.features must be a positive"),
-        ({"model": {"preset": "huge"}}, r"train\.model\.preset must be 'paper' or 'compact'"),
+        ({"model": {"preset": "huge"}},
+         r"train\.model\.preset must be 'paper', 'compact' or 'compact_crop'"),
         ({"loss": {"dice_weight": 1.0}}, r"train\.loss has unknown keys \['dice_weight'\]"),
         ({"subset_fraction": 0.0}, r"train\.subset_fraction must be a number in \(0\.0, 1\.0\]"),
         ({"ddp": "maybe"}, r"train\.ddp must be one of"),
+        ({"lr_milestones": [5, 3]}, r"train\.lr_milestones must increase strictly"),
+        ({"lr_milestones": 5}, r"train\.lr_milestones must be a list of step counts"),
+        ({"lr_gamma": 0.0}, r"train\.lr_gamma must be a number in \(0\.0, 1\.0\]"),
         ({"optimiser": "sgd"}, r"unknown keys \['optimiser'\]"),
     ]
     for change, message in cases:
@@ -124,15 +129,25 @@ def test_trajectory_vector_is_the_waypoint_layout():
 # The loop
 
 
-def test_ptpnet_overfits_one_batch(dataset_root, tmp_path):
+@pytest.mark.parametrize("model", [TINY_PTPNET, TINY_CROP], ids=["full", "shoe_crop"])
+def test_ptpnet_overfits_one_batch(dataset_root, tmp_path, model):
     # The 8 training views are one batch: every step sees the same samples.
-    summary = train(_config(dataset_root, max_steps=30, lr=3e-3, val_every_steps=100),
-                    tmp_path)
+    summary = train(_config(dataset_root, max_steps=30, lr=3e-3, val_every_steps=100,
+                            model=model), tmp_path)
     rows = _rows(tmp_path)
     first, last = float(rows[0]["loss"]), float(rows[-1]["loss"])
     assert last < 0.5 * first, (first, last)
     assert summary["steps"] == 30 and summary["stopped"] == "max_steps"
     assert summary["train_samples"] == 8 and summary["val_samples"] == 4
+
+
+def test_step_schedule_lowers_the_rate_at_its_milestones(dataset_root, tmp_path):
+    train(_config(dataset_root, max_steps=6, lr=1e-3, lr_milestones=(2, 4), lr_gamma=0.5,
+                  val_every_steps=100), tmp_path)
+    rates = {int(r["step"]): float(r["lr"]) for r in _rows(tmp_path)}
+    assert rates[1] == pytest.approx(1e-3) and rates[2] == pytest.approx(1e-3)
+    assert rates[3] == pytest.approx(5e-4) and rates[4] == pytest.approx(5e-4)
+    assert rates[5] == pytest.approx(2.5e-4) and rates[6] == pytest.approx(2.5e-4)
 
 
 def test_unet_overfits_one_batch(dataset_root, tmp_path):
@@ -227,17 +242,19 @@ def test_metrics_csv_and_files(dataset_root, tmp_path):
     assert "ptpnet train ptpnet --config train_config.yaml" in card and "val_loss" in card
 
 
-def test_validation_figures_match_the_predictor(dataset_root, tmp_path):
-    # The batched validation (preprocess_batch, batched SO(3) projection) against the runtime
-    # predictor one frame at a time (numpy preprocess, predict), on the same held-out views.
-    train(_config(dataset_root, max_steps=3, val_every_steps=3, val_max_samples=None), tmp_path)
+@pytest.mark.parametrize("model", [TINY_PTPNET, TINY_CROP], ids=["full", "shoe_crop"])
+def test_validation_figures_match_the_predictor(dataset_root, tmp_path, model):
+    # The batched validation (prepare_inputs, batched SO(3) projection) against the runtime
+    # predictor one frame at a time (predict, with the dataset camera's K), on the same views.
+    train(_config(dataset_root, max_steps=3, val_every_steps=3, val_max_samples=None,
+                  model=model), tmp_path)
     row = _rows(tmp_path)[-1]
     predictor = TrajectoryPredictor.from_checkpoint(tmp_path / "latest.pt")
     val = RigDataset(dataset_root, "held_out_family")
     dt, dr = [], []
     for k in range(len(val)):
         s = val[k]
-        T = predictor.predict(s["gray"], s["depth_m"], s["mask"])
+        T = predictor.predict(s["gray"], s["depth_m"], s["mask"], s["K"])
         dt.append(np.linalg.norm(T[:, :3, 3] - s["trajectory"][:, :3, 3], axis=1).mean())
         dr.append(se3.rotation_angle(np.swapaxes(T[:, :3, :3], 1, 2)
                                      @ s["trajectory"][:, :3, :3]).mean())

@@ -64,12 +64,14 @@ def _net_call(config: PtPNetConfig, device: torch.device,
               gen: torch.Generator) -> Callable[[], object]:
     model = PtPNet(config).eval().to(device).to(memory_format=torch.channels_last)
     gray, depth = (_inputs(config.input_size, 1, device, gen) for _ in range(2))
-    return lambda: model(gray, depth)
+    anchor = torch.tensor([[0.0, 0.0, 0.7]], device=device) if config.anchored else None
+    return lambda: model(gray, depth, anchor)
 
 
 def _measure(n: int, device: torch.device, seed: int) -> dict:
     gen = torch.Generator().manual_seed(seed)
-    compact, unet_config = PtPNetConfig.compact(), UNetConfig()
+    compact, crop = PtPNetConfig.compact(), PtPNetConfig.compact_crop()
+    unet_config = UNetConfig()
     unet = UNet(unet_config).eval().to(device).to(memory_format=torch.channels_last)
     image = _inputs(unet_config.input_size, 2, device, gen)
     rng = np.random.default_rng(seed)
@@ -78,11 +80,15 @@ def _measure(n: int, device: torch.device, seed: int) -> dict:
     mask = np.zeros(FRAME_SIZE, dtype=bool)
     mask[120:360, 160:480] = True
     predictor = TrajectoryPredictor(PtPNet(compact), device)
+    crop_predictor = TrajectoryPredictor(PtPNet(crop), device)
+    K = np.array([[615.0, 0.0, 319.5], [0.0, 615.0, 239.5], [0.0, 0.0, 1.0]])
     figures = _interleaved({
         "compact": (_net_call(compact, device, gen), n),
+        "compact_crop": (_net_call(crop, device, gen), n),
         "densenet169": (_net_call(PtPNetConfig(), device, gen), min(n, PAPER_MAX_N)),
         "unet": (lambda: unet(image), n),
         "compact_predict": (lambda: predictor.predict(gray_u8, depth_m, mask), n),
+        "compact_crop_predict": (lambda: crop_predictor.predict(gray_u8, depth_m, mask, K), n),
     }, device)
     out = {}
     for name, (median, p95) in figures.items():
@@ -93,12 +99,14 @@ def _measure(n: int, device: torch.device, seed: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    """Figures: ``compact_ms``, ``densenet169_ms``, ``speedup``, ``unet_ms``,
-    ``compact_predict_ms`` (a whole 480×640 frame through ``TrajectoryPredictor``: validation,
-    preprocessing, network, SO(3) projection), each with a ``*_p95_ms``, measured on the CPU at
-    1 thread and at torch's default thread count; the top-level figures are those of the thread
-    count with the faster compact network (``threads``), and ``by_threads`` holds all. On a
-    busy small CPU, one thread is often much faster than several that wait for each other.
+    """Figures: ``compact_ms``, ``compact_crop_ms`` (the compact backbone on the shoe-centred
+    crop, ``PtPNetConfig.compact_crop``), ``densenet169_ms``, ``speedup``, ``unet_ms``,
+    ``compact_predict_ms`` and ``compact_crop_predict_ms`` (a whole 480×640 frame through
+    ``TrajectoryPredictor``: validation, preprocessing, network, SO(3) projection), each with
+    a ``*_p95_ms``, measured on the CPU at 1 thread and at torch's default thread count; the
+    top-level figures are those of the thread count with the faster compact network
+    (``threads``), and ``by_threads`` holds all. On a busy small CPU, one thread is often much
+    faster than several that wait for each other.
     """
     n = args.n or DEFAULT_N
     device = resolve_device(getattr(args, "device", None) or "cpu")
@@ -119,6 +127,7 @@ def run(args: argparse.Namespace) -> dict:
         "device": str(device),
         "n": n,
         "compact_input": list(PtPNetConfig.compact().input_size),
+        "compact_crop_input": list(PtPNetConfig.compact_crop().input_size),
         "densenet169_input": list(PtPNetConfig().input_size),
         "unet_input": list(UNetConfig().input_size),
         "by_threads": {str(t): figures for t, figures in by_threads.items()},

@@ -31,10 +31,19 @@ from torch import nn
 
 from ptpnet_core.errors import ConfigError
 from ptpnet_core.models.densenet import COMPACT, DENSENET169, DenseNet, DenseNetSpec
-from ptpnet_core.preprocess import DEPTH_DIVISOR_M, GRAY_DIVISOR
+from ptpnet_core.preprocess import (
+    DEPTH_DIVISOR_M,
+    GRAY_DIVISOR,
+    preprocess_batch,
+    preprocess_crop_batch,
+)
 from ptpnet_core.se3 import WAYPOINT_SIZE
 
 BACKBONES: dict[str, DenseNetSpec] = {"densenet169": DENSENET169, "compact": COMPACT}
+#: ``"full"``: the paper's whole masked frame, camera-frame positions regressed outright.
+#: ``"shoe_crop"``: beyond the paper, the shoe-centred crop of ``preprocess_crop_batch`` with the
+#: anchor fed to the head and positions regressed relative to it.
+INPUT_MODES = ("full", "shoe_crop")
 
 
 def _positive_int(owner: str, name: str, value) -> None:
@@ -84,7 +93,11 @@ class PtPNetConfig:
     :param n_waypoints: N; the network outputs 12·N numbers.
     :param gray_divisor: grayscale input = gray_u8 / gray_divisor.
     :param depth_divisor_m: depth input = depth in metres / depth_divisor_m (default 1 m, about
-        the far end of the paper's working range of 0.4–1.0 m).
+        the far end of the paper's working range of 0.4–1.0 m); ``"full"`` mode only.
+    :param input_mode: one of ``INPUT_MODES``; ``"full"`` is the paper's.
+    :param crop_m: ``"shoe_crop"``: side of the crop square, metres at the anchor's depth.
+    :param depth_range_m: ``"shoe_crop"``: depth offset from the anchor that moves the depth
+        input by 1.
     """
 
     backbone: str = "densenet169"
@@ -94,6 +107,9 @@ class PtPNetConfig:
     n_waypoints: int = 9
     gray_divisor: float = GRAY_DIVISOR
     depth_divisor_m: float = DEPTH_DIVISOR_M
+    input_mode: str = "full"
+    crop_m: float = 0.4
+    depth_range_m: float = 0.25
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -121,6 +137,11 @@ class PtPNetConfig:
         object.__setattr__(self, "hidden", hidden)
         _positive_float(name, "gray_divisor", self.gray_divisor)
         _positive_float(name, "depth_divisor_m", self.depth_divisor_m)
+        if self.input_mode not in INPUT_MODES:
+            raise ConfigError(f"{name}.input_mode must be one of {list(INPUT_MODES)}, got "
+                              f"{self.input_mode!r}")
+        _positive_float(name, "crop_m", self.crop_m)
+        _positive_float(name, "depth_range_m", self.depth_range_m)
 
     @classmethod
     def compact(cls, **overrides) -> PtPNetConfig:
@@ -129,6 +150,19 @@ class PtPNetConfig:
                   "hidden": (256, 256)}
         values.update(overrides)
         return cls(**values)
+
+    @classmethod
+    def compact_crop(cls, **overrides) -> PtPNetConfig:
+        """The compact backbone on the shoe-centred 96×96 crop of 0.36 m (``"shoe_crop"``):
+        3.75 mm a pixel, against 5.7 mm for the whole frame at 96×128 and 0.7 m."""
+        values = {"input_mode": "shoe_crop", "input_size": (96, 96), "crop_m": 0.36}
+        values.update(overrides)
+        return cls.compact(**values)
+
+    @property
+    def anchored(self) -> bool:
+        """True when the network takes an anchor and regresses positions relative to it."""
+        return self.input_mode == "shoe_crop"
 
     @property
     def output_size(self) -> int:
@@ -163,14 +197,44 @@ class PtPNet(nn.Module):
         self.gray_stream = DenseNet(spec, in_channels=1, out_features=config.features)
         self.depth_stream = DenseNet(spec, in_channels=1, out_features=config.features)
         layers: list[nn.Module] = []
-        width = 2 * config.features
+        width = 2 * config.features + (3 if config.anchored else 0)
         for h in config.hidden:
             layers += [nn.Linear(width, h), nn.ReLU(inplace=True)]
             width = h
         layers.append(nn.Linear(width, config.output_size))
         self.head = nn.Sequential(*layers)
 
-    def forward(self, gray: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """``gray (B,1,H,W)``, ``depth (B,1,H,W)`` float → ``(B, 12·N)``."""
+    def forward(self, gray: torch.Tensor, depth: torch.Tensor,
+                anchor: torch.Tensor | None = None) -> torch.Tensor:
+        """``gray (B,1,H,W)``, ``depth (B,1,H,W)`` float (and, when ``config.anchored``, the
+        ``anchor (B,3)`` metres) → ``(B, 12·N)`` camera-frame trajectory vector."""
         features = torch.cat([self.gray_stream(gray), self.depth_stream(depth)], dim=1)
-        return self.head(features)
+        if not self.config.anchored:
+            return self.head(features)
+        if anchor is None or tuple(anchor.shape) != (gray.shape[0], 3):
+            raise ConfigError(f"this PtPNet (input_mode {self.config.input_mode!r}) needs an "
+                              f"anchor of shape ({gray.shape[0]}, 3), got "
+                              f"{None if anchor is None else tuple(anchor.shape)}")
+        anchor = anchor.to(features.dtype)
+        out = self.head(torch.cat([features, anchor], dim=1))
+        out = out.view(out.shape[0], self.config.n_waypoints, WAYPOINT_SIZE)
+        out = torch.cat([out[..., :3] + anchor[:, None, :], out[..., 3:]], dim=-1)
+        return out.reshape(out.shape[0], -1)
+
+
+def prepare_inputs(config: PtPNetConfig, gray: torch.Tensor, depth_m: torch.Tensor,
+                   mask: torch.Tensor, K: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """The network inputs of ``config`` for a raw batch (the one seam training, evaluation and
+    the nodes share): ``gray``, ``depth`` and, for anchored configs, ``anchor``.
+
+    :param gray, depth_m, mask: as ``preprocess.preprocess_batch``.
+    :param K: the images' intrinsics, ``(3, 3)`` or ``(B, 3, 3)``; needed by ``"shoe_crop"``.
+    :raises CameraError: on bad images; ``ConfigError`` when K is needed and missing.
+    """
+    if config.input_mode == "full":
+        return preprocess_batch(gray, depth_m, mask, config.input_size, config.gray_divisor,
+                                config.depth_divisor_m)
+    if K is None:
+        raise ConfigError(f"input_mode {config.input_mode!r} needs the camera intrinsics K")
+    return preprocess_crop_batch(gray, depth_m, mask, K, config.input_size, config.crop_m,
+                                 config.depth_range_m, config.gray_divisor)
