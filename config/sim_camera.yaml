@@ -19,3 +19,4 @@ sim_camera:
     calibration_path: ""        # empty: config/calibration.yaml
     camera_path: ""             # empty: config/camera.yaml
     render_threads: 1
+    noise_pool: 8               # noisy depth images per scene, published in turn; 0 = fresh each frame

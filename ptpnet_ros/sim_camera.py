@@ -15,6 +15,12 @@ perception nodes compute through the calibration lands back in W.
 Scenes are seeded: scene k of seed s is drawn from ``numpy.random.default_rng([s, k])`` (shoe
 from ``shoes``, position uniform in the workspace box, yaw uniform, materials, light and
 distractors), so a seed replays the same sequence of scenes.
+
+A scene is static until ``~/reset``, so it is rendered once, when it is drawn; the frames then
+differ only in their stamp and their depth noise. With ``noise_pool`` = n > 0, n noisy depth
+images are drawn per scene and published in turn (n = 0 draws fresh noise for every frame).
+Rendering 640×480 every frame took most of a core of this project's 2-core machine, which a
+real RealSense does not take from the perception nodes it feeds.
 """
 
 from __future__ import annotations
@@ -100,6 +106,9 @@ class SimCameraConfig:
         "description": "YAML with the intrinsics and depth_noise; empty = config/camera.yaml"})
     render_threads: int = field(default=1, metadata={
         "description": "threads shading each frame", "range": (1, 16)})
+    noise_pool: int = field(default=8, metadata={
+        "description": "noisy depth images drawn per scene and published in turn; 0 = fresh "
+                       "noise every frame", "range": (0, 120)})
 
     def __post_init__(self) -> None:
         if not self.shoes:
@@ -193,6 +202,9 @@ class SimCameraNode(Node):
         shoe = self._shoe(name)
         scene = random_scene(shoe, rng, T_W_shoe, distractors=c.distractors)
         self.renderer = SceneRenderer(scene, self.camera, threads=c.render_threads)
+        self.clean = self.renderer.render(self.T_camera_W, self._noise_rng, None)
+        self.color_msg = image_to_msg(self.clean.color, "rgb8", None, c.frame_id)
+        self.depth_msgs = [self._depth_msg() for _ in range(c.noise_pool)]
         self.scene_index = index
         self.scene_info = {
             "shoe": name, "family": shoe.family, "seed": c.seed, "scene_index": index,
@@ -217,15 +229,23 @@ class SimCameraNode(Node):
                                                             "T_W_shoe")})
         return response
 
+    def _depth_msg(self) -> Image:
+        """One 16UC1 depth image of the current scene with freshly drawn noise."""
+        clean = self.clean
+        depth = clean.depth_clean_m if self.noise is None else self.noise.apply(
+            clean.depth_clean_m, clean.cos_incidence, self._noise_rng)
+        return image_to_msg(metres_to_depth(depth, "16UC1", self.config.depth_scale), "16UC1",
+                            None, self.config.frame_id)
+
     def _on_timer(self) -> None:
-        frame = self.renderer.render(self.T_camera_W, self._noise_rng, self.noise)
         stamp = self.get_clock().now().to_msg()
-        frame_id = self.config.frame_id
-        self.pub_color.publish(image_to_msg(frame.color, "rgb8", stamp, frame_id))
-        self.pub_depth.publish(image_to_msg(
-            metres_to_depth(frame.depth_m, "16UC1", self.config.depth_scale), "16UC1", stamp,
-            frame_id))
-        self.pub_info.publish(camera_to_camera_info(self.camera, frame_id, stamp))
+        depth = self.depth_msgs[self.frames % len(self.depth_msgs)] if self.depth_msgs \
+            else self._depth_msg()
+        for msg in (self.color_msg, depth):
+            msg.header.stamp = stamp
+        self.pub_color.publish(self.color_msg)
+        self.pub_depth.publish(depth)
+        self.pub_info.publish(camera_to_camera_info(self.camera, self.config.frame_id, stamp))
         self.frames += 1
 
 

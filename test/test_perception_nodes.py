@@ -8,6 +8,7 @@ node's ``main()``: refusing bad parameters with exit status 1, and exiting clean
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -606,6 +607,9 @@ def test_sim_camera_publishes_what_realsense_publishes_and_resets(rig_of):
         np.testing.assert_allclose(np.reshape(i.p, (3, 4))[:, :3], camera.K)
         raw = msg_to_image(d)
         assert (raw > 0).mean() > 0.5 and 300 < np.median(raw[raw > 0]) < 1500  # millimetres
+    # The scene is rendered once; the depth noise still differs from frame to frame.
+    first, second = (msg_to_image(d).astype(np.int32) for d in depth[:2])
+    assert (first != second).mean() > 0.05
     scene = json.loads(scenes[-1].data)
     name, T_W_shoe = draw_placement(np.random.default_rng([5, 0]), node.shoes, (0.35, 0.65),
                                     (-0.2, 0.2))
@@ -626,6 +630,27 @@ def test_sim_camera_publishes_what_realsense_publishes_and_resets(rig_of):
                                    (-0.2, 0.2))
     np.testing.assert_allclose(new["T_W_shoe"], T_W_shoe_1)
     assert not np.allclose(new["T_W_shoe"], scene["T_W_shoe"])
+
+
+@pytest.mark.parametrize("pool", [0, 2])
+def test_sim_camera_noise_is_fresh_or_cycles_its_pool(ros_context, pool):
+    from ptpnet_ros.sim_camera import SimCameraNode
+
+    node = SimCameraNode(context=ros_context,
+                         parameter_overrides=as_overrides({**SIM, "noise_pool": pool}))
+    try:
+        sent = []
+        node.pub_depth.publish = lambda msg: sent.append(msg_to_image(msg).copy())
+        for _ in range(4):
+            node._on_timer()
+        assert node.frames == 4
+        if pool == 0:
+            assert all((a != b).any() for a, b in itertools.pairwise(sent))
+        else:
+            np.testing.assert_array_equal(sent[0], sent[2])
+            assert (sent[0] != sent[1]).any()
+    finally:
+        node.destroy_node()
 
 
 def test_sim_camera_feeds_rgbd_ingest(ros_context):
