@@ -129,6 +129,10 @@ class TrainConfig:
     :param loss: ``TrajectoryLossConfig`` (PtPNet) or ``SegmentationLossConfig`` (UNet).
     :param subset_fraction: fraction of the training views used, a seeded random subset fixed
         for the run (the paper's UNet: about 0.15).
+    :param init_from: a checkpoint file, or a model folder holding ``model.pt``, whose weights
+        start the run (fine-tuning; optimiser and step start afresh); its network must have
+        the same layers as ``model`` (for the fully convolutional UNet the input size may
+        differ). Ignored when resuming. None: random initialisation.
     :param lr: Adam learning rate.
     :param lr_milestones: optimiser steps at which the learning rate is multiplied by
         ``lr_gamma`` (a step schedule that depends on the step count only, so resumes are
@@ -163,6 +167,7 @@ class TrainConfig:
     augment: object | None = None
     loss: TrajectoryLossConfig | SegmentationLossConfig | None = None
     subset_fraction: float = 1.0
+    init_from: str | None = None
     lr: float = 1e-4
     lr_milestones: tuple[int, ...] = ()
     lr_gamma: float = 0.1
@@ -216,6 +221,11 @@ class TrainConfig:
             raise ConfigError(f"train.loss must be a {loss_cls.__name__} for kind {self.kind!r}, "
                               f"got {type(self.loss).__name__}")
         _number("subset_fraction", self.subset_fraction, 0.0, 1.0, low_open=True)
+        if self.init_from is not None:
+            if not isinstance(self.init_from, (str, os.PathLike)) or not str(self.init_from):
+                raise ConfigError(f"train.init_from must be a checkpoint path or null, got "
+                                  f"{self.init_from!r}")
+            object.__setattr__(self, "init_from", str(self.init_from))
         _number("lr", self.lr, 0.0, 10.0, low_open=True)
         if isinstance(self.lr_milestones, (str, bytes)) or not isinstance(
                 self.lr_milestones, (list, tuple)):
@@ -682,6 +692,8 @@ class _Run:
                                           weight_decay=config.weight_decay)
         if resume:
             self._restore()
+        elif config.init_from is not None:
+            self._initialise(config.init_from)
         self.train_model = self.model
         if self.dist.ddp:
             from torch.nn.parallel import DistributedDataParallel
@@ -689,6 +701,18 @@ class _Run:
             self.train_model = DistributedDataParallel(
                 self.model, device_ids=[self.device.index] if self.device.type == "cuda"
                 else None)
+
+    def _initialise(self, path: str) -> None:
+        from ptpnet_core.checkpoint import load_checkpoint
+        from ptpnet_core.evaluate import model_path
+
+        ckpt = load_checkpoint(model_path(path, self.config.kind), kind=self.config.kind)
+        try:
+            self.model.load_state_dict(ckpt["state_dict"])
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[:2]
+            raise ConfigError(f"train.init_from {path}: its weights do not fit the model "
+                              f"{self.config.model}: {' '.join(first)}") from None
 
     def _restore(self) -> None:
         from ptpnet_core.checkpoint import load_checkpoint

@@ -150,6 +150,32 @@ def test_step_schedule_lowers_the_rate_at_its_milestones(dataset_root, tmp_path)
     assert rates[5] == pytest.approx(2.5e-4) and rates[6] == pytest.approx(2.5e-4)
 
 
+def test_init_from_starts_from_another_runs_weights(dataset_root, tmp_path):
+    # A UNet trained at 48x64 starts a run at 96x128 (fully convolutional: the weights fit);
+    # with a vanishing learning rate the new run's weights are the old ones (batch-norm running
+    # statistics move with every forward pass, so parameters only are compared).
+    first = tmp_path / "first"
+    train(_config(dataset_root, "unet", max_steps=2, val_every_steps=100), first)
+    bigger = replace(TINY_UNET, input_size=(96, 128))
+    second = tmp_path / "second"
+    train(_config(dataset_root, "unet", model=bigger, max_steps=1, lr=1e-12,
+                  val_every_steps=100, init_from=str(first)), second)
+    old = dict(build_model(load_checkpoint(first / "latest.pt", kind="unet")).named_parameters())
+    new = load_checkpoint(second / "latest.pt", kind="unet")
+    assert new["config"].input_size == (96, 128)
+    for k, v in old.items():
+        torch.testing.assert_close(new["state_dict"][k], v, atol=1e-6, rtol=0)
+    fresh = tmp_path / "fresh"
+    train(_config(dataset_root, "unet", model=bigger, max_steps=1, lr=1e-12,
+                  val_every_steps=100), fresh)
+    fresh_w = load_checkpoint(fresh / "latest.pt", kind="unet")["state_dict"]
+    assert any(not torch.allclose(fresh_w[k], v) for k, v in old.items())
+    # Weights of another shape are refused with the reason.
+    with pytest.raises(ConfigError, match=r"init_from .*: its weights do not fit the model"):
+        train(_config(dataset_root, "unet", model=replace(TINY_UNET, base_channels=4),
+                      max_steps=1, init_from=str(first)), tmp_path / "wrong")
+
+
 def test_unet_overfits_one_batch(dataset_root, tmp_path):
     summary = train(_config(dataset_root, "unet", max_steps=40, lr=1e-2, val_every_steps=100),
                     tmp_path)
