@@ -12,6 +12,10 @@ bench measures, from each frame's stamp (its ``camera_info`` carries it) to the 
   when the network is busy: the newest frame replaces the waiting one), and the latency trend
   (median of the first third of the frames against the last third; a growing backlog shows as
   a growing latency);
+* ``stages_ms``: where the time goes, for the frames that got a trajectory: the median time
+  from the stamp to ``rgbd_ingest``'s output (``/ptpnet/rgbd/camera_info``), to
+  ``segmentation``'s (``/ptpnet/masked/camera_info``) and to ``/ptpnet/trajectory``, and the
+  median of each stage's own share (``*_step``);
 * ``first_setpoint_ms``: image stamp to the streamer's first setpoint. Standing in for the
   coordinator, the bench sends the newest robot-frame trajectory to ``/ptpnet/execute_trajectory``
   whenever the streamer is idle; only accepted (reachable) trajectories give a figure, and the
@@ -111,6 +115,8 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     frames: dict[int, int] = {}
     trajectory_at: dict[int, int] = {}
     robot_at: dict[int, int] = {}
+    ingest_at: dict[int, int] = {}
+    segmented_at: dict[int, int] = {}
     first_setpoint: list[float] = []
     sent = {"attempts": 0, "accepted": 0, "refused": 0, "aborted": 0, "first_refusal": ""}
     latest: list = []
@@ -133,6 +139,12 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         def on_trajectory(msg) -> None:
             trajectory_at.setdefault(stamp_to_ns(msg.header.stamp), now())
 
+        def on_ingest(msg) -> None:
+            ingest_at.setdefault(stamp_to_ns(msg.header.stamp), now())
+
+        def on_segmented(msg) -> None:
+            segmented_at.setdefault(stamp_to_ns(msg.header.stamp), now())
+
         def on_robot(msg) -> None:
             robot_at.setdefault(stamp_to_ns(msg.header.stamp), now())
             latest[:] = [msg]
@@ -154,6 +166,10 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
                     first_setpoint.append(value)
 
         node.create_subscription(CameraInfo, "/camera/camera/color/camera_info", on_frame,
+                                 qos.CAMERA_SUBSCRIPTION)
+        node.create_subscription(CameraInfo, "/ptpnet/rgbd/camera_info", on_ingest,
+                                 qos.CAMERA_SUBSCRIPTION)
+        node.create_subscription(CameraInfo, "/ptpnet/masked/camera_info", on_segmented,
                                  qos.CAMERA_SUBSCRIPTION)
         node.create_subscription(PoseArray, "/ptpnet/trajectory", on_trajectory, qos.LATCHED)
         node.create_subscription(PoseArray, "/ptpnet/trajectory_robot", on_robot, qos.LATCHED)
@@ -217,6 +233,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         "image_to_trajectory_ms": stats(image_to_trajectory),
         "image_to_robot_ms": stats(image_to_robot),
         "latency_trend": _trend(image_to_trajectory),
+        "stages_ms": _stages(out, ingest_at, segmented_at, trajectory_at),
         "first_setpoint_ms": stats(first_setpoint),
         "executions": sent,
         "shutdown": shutdown,
@@ -227,13 +244,30 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     }
 
 
+def _stages(stamps: list[int], ingest_at: dict[int, int], segmented_at: dict[int, int],
+            trajectory_at: dict[int, int]) -> dict:
+    """Median cumulative latency at each stage's output and median of each stage's share, ms,
+    over the frames seen at all three outputs."""
+    full = [s for s in stamps if s in ingest_at and s in segmented_at and s in trajectory_at]
+    if not full:
+        return {"frames": 0}
+    at = {"ingest": ingest_at, "segmentation": segmented_at, "inference": trajectory_at}
+    out: dict = {"frames": len(full)}
+    before = {s: s for s in full}
+    for name, arrivals in at.items():
+        out[name] = float(np.median([(arrivals[s] - s) / 1e6 for s in full]))
+        out[f"{name}_step"] = float(np.median([(arrivals[s] - before[s]) / 1e6 for s in full]))
+        before = {s: arrivals[s] for s in full}
+    return out
+
+
 def print_figures(figures: dict) -> None:
     from ptpnet_core.cli.output import print_table
 
     print_table([{"figure": k, "value": v} for k, v in figures.items()
                  if not isinstance(v, (dict, list))])
-    for key in ("image_to_trajectory_ms", "image_to_robot_ms", "first_setpoint_ms",
-                "latency_trend", "executions"):
+    for key in ("image_to_trajectory_ms", "image_to_robot_ms", "stages_ms",
+                "first_setpoint_ms", "latency_trend", "executions"):
         print(f"{key}: {figures[key]}")
 
 

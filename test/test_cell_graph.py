@@ -132,3 +132,19 @@ def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):
             os.kill(int(pid), 0)
+
+
+def test_latency_bench_splits_the_chain_into_its_stages():
+    from ptpnet_ros.latency_bench import _stages
+
+    ms = 1_000_000
+    stamps = [0, 100 * ms, 200 * ms]
+    ingest = {s: s + 5 * ms for s in stamps}
+    segmented = {0: 30 * ms, 100 * ms: 140 * ms}            # frame 200 ms never segmented
+    trajectory = {0: 40 * ms, 100 * ms: 160 * ms, 200 * ms: 300 * ms}
+    out = _stages(stamps, ingest, segmented, trajectory)
+    assert out["frames"] == 2
+    assert out["ingest"] == out["ingest_step"] == 5.0
+    assert out["segmentation"] == 35.0 and out["segmentation_step"] == 30.0
+    assert out["inference"] == 50.0 and out["inference_step"] == 15.0
+    assert _stages(stamps, {}, segmented, trajectory) == {"frames": 0}
