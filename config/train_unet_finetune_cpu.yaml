@@ -5,6 +5,7 @@
 # - init_from: the shipped weights (models/unet, i.e. the first run's best step);
 # - the current dataset (data/ptpnet_v2: same renders, expert-less shoes left out) and half of
 #   its training views instead of 15 %, so that the longer training does not just memorise;
+# - augment_unet.yaml: shoes may be cut by the image border, as in the cell;
 # - lr 3e-4 (a fine-tune), halved after 900 steps.
 kind: unet
 dataset: data/ptpnet_v2
@@ -12,7 +13,7 @@ train_split: train
 val_splits: [held_out_instances, held_out_family]
 subset_fraction: 0.5
 init_from: models/unet
-augment: augment.yaml
+augment: augment_unet.yaml
 model:
   input_size: [120, 160]
   base_channels: 8

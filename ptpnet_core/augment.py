@@ -133,7 +133,9 @@ class ViewAugmentConfig:
     :param dz_max_m: largest Δz, metres.
     :param z_min_m: nearest accepted depth of the shoe origin after augmenting, metres.
     :param z_max_m: farthest accepted depth of the shoe origin, metres.
-    :param margin_px: the shoe must stay this many pixels inside the image border.
+    :param margin_px: the shoe must stay this many pixels inside the image border; negative
+        lets it leave the image by up to that much (for the segmenter, which meets shoes cut
+        by the border in the cell; PtPNet's paper-faithful runs keep it positive).
     :param max_attempts: draws tried before giving up and returning the sample unchanged.
     :param image_model: how the gray image and mask follow: ``paper`` (scale and shift) or
         ``homography`` (the rotation's exact image, then the scale).
@@ -166,7 +168,8 @@ class ViewAugmentConfig:
         if self.z_max_m <= self.z_min_m:
             raise ConfigError(f"augment.view.z_max_m ({self.z_max_m}) must exceed z_min_m "
                               f"({self.z_min_m})")
-        object.__setattr__(self, "margin_px", _number(s, "margin_px", self.margin_px, 0.0, 100.0))
+        object.__setattr__(self, "margin_px",
+                           _number(s, "margin_px", self.margin_px, -100.0, 100.0))
         object.__setattr__(self, "max_attempts",
                            _integer(s, "max_attempts", self.max_attempts, 1, 10_000))
 

@@ -207,6 +207,27 @@ def test_bounds_keep_the_shoe_in_view(world):
     assert accepted >= 36
 
 
+def test_a_negative_margin_lets_the_shoe_leave_the_image(world):
+    # The UNet fine-tune's setting: some accepted views cut the shoe at the border, none by
+    # more than the margin allows.
+    from dataclasses import replace as dc_replace
+
+    base = AugmentConfig()
+    config = dc_replace(base, view=dc_replace(base.view, margin_px=-40.0, max_phi_deg=30.0))
+    cut = 0
+    for seed in range(30):
+        sample = _sample(world, VIEW_INDICES[seed % len(VIEW_INDICES)], seed=seed)
+        out, info = augment_sample(sample, CAMERA, config, np.random.default_rng(seed))
+        if not info.accepted:
+            continue
+        uv, _ = CAMERA.project(transform_points(out["T_camera_shoe"], world["shoe"].points))
+        assert uv.min() >= -41 and uv[:, 0].max() <= CAMERA.width + 40
+        assert uv[:, 1].max() <= CAMERA.height + 40
+        cut += bool(uv.min() < -0.5 or uv[:, 0].max() > CAMERA.width - 0.5
+                    or uv[:, 1].max() > CAMERA.height - 0.5)
+    assert cut >= 3, cut
+
+
 def test_no_acceptable_draw_leaves_the_sample_unchanged(world):
     sample = _sample(world, 40)
     config = AugmentConfig(ViewAugmentConfig(z_min_m=2.0, z_max_m=3.0, max_attempts=5),
