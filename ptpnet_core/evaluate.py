@@ -594,6 +594,15 @@ def summarise(records: list[dict]) -> dict:
     figures["rotation_error_deg"] = _spread(
         [e for r in records if r["rotation_error_rad"] for e in r["rotation_error_rad"]],
         180.0 / math.pi)
+    # Per waypoint (median over trials): where along the trajectory the error is.
+    with_errors = [r for r in records if r["translation_error_m"]]
+    figures["per_waypoint_error"] = None
+    if with_errors:
+        dt = np.array([r["translation_error_m"] for r in with_errors])
+        dr = np.array([r["rotation_error_rad"] for r in with_errors])
+        figures["per_waypoint_error"] = {
+            "translation_mm": [float(v) for v in 1000.0 * np.median(dt, axis=0)],
+            "rotation_deg": [float(v) for v in np.degrees(np.median(dr, axis=0))]}
     judged = [r for r in records if r["expert_outcome"] is not None]
     figures["expert"] = None
     if judged:

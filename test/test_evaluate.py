@@ -222,6 +222,10 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     figures = summarise(records)
     assert figures["successes"] == 0
     assert figures["translation_error_mm"]["mean"] == pytest.approx(100.0, abs=1e-6)
+    np.testing.assert_allclose(figures["per_waypoint_error"]["translation_mm"], [100.0] * 9,
+                               atol=1e-6)
+    np.testing.assert_allclose(figures["per_waypoint_error"]["rotation_deg"], [0.0] * 9,
+                               atol=1e-4)
 
     def gives_up(frame, mask):
         raise PtpnetError("mask is empty")
