@@ -3,7 +3,7 @@ model:
   backbone: compact
   input_size:
   - 96
-  - 128
+  - 96
   features: 256
   hidden:
   - 256
@@ -11,6 +11,9 @@ model:
   n_waypoints: 9
   gray_divisor: 255.0
   depth_divisor_m: 1.0
+  input_mode: shoe_crop
+  crop_m: 0.36
+  depth_range_m: 0.25
 dataset: data/ptpnet_v2
 train_split: train
 val_splits:
@@ -46,17 +49,21 @@ loss:
   waypoint_weights: null
 subset_fraction: 1.0
 lr: 0.001
+lr_milestones:
+- 2800
+- 3700
+lr_gamma: 0.3
 weight_decay: 0.0001
-batch_size: 64
+batch_size: 32
 epochs: 1000
 max_steps: null
-max_minutes: 12.0
+max_minutes: 75
 seed: 0
 workers: 1
 device: auto
 threads: 1
 ddp: auto
-val_every_steps: 300
+val_every_steps: 500
 val_max_samples: 512
 log_every_steps: 10
 progress: true

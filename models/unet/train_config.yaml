@@ -7,7 +7,7 @@ model:
   levels: 4
   gray_divisor: 255.0
   depth_divisor_m: 1.0
-dataset: data/ptpnet
+dataset: data/ptpnet_v2
 train_split: train
 val_splits:
 - held_out_instances
@@ -21,7 +21,7 @@ augment:
     dz_max_m: 0.4
     z_min_m: 0.4
     z_max_m: 1.0
-    margin_px: 2.0
+    margin_px: -40.0
     max_attempts: 20
     image_model: paper
   segmentation:
@@ -38,14 +38,18 @@ augment:
     - 8.0
 loss:
   dice_weight: 1.0
-subset_fraction: 0.15
-lr: 0.001
+subset_fraction: 0.5
+init_from: models/unet
+lr: 0.0003
+lr_milestones:
+- 900
+lr_gamma: 0.5
 weight_decay: 0.0001
 batch_size: 32
 epochs: 1000
 max_steps: null
 max_minutes: 25.0
-seed: 0
+seed: 1
 workers: 1
 device: auto
 threads: 1
