@@ -43,6 +43,11 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A callback that was publishing when Ctrl-C shut the context down raises rclpy's
+        # RCLError ("publisher's context is invalid"): that is the shutdown, not a failure.
+        if rclpy.ok():
+            raise
     except PtpnetError as exc:
         rclpy.logging.get_logger(logger_name).fatal(f"cannot start: {exc}")
         return 1
