@@ -115,6 +115,20 @@ def _clean_depth(depth: torch.Tensor) -> torch.Tensor:
     return torch.where(torch.isfinite(depth), depth, torch.zeros_like(depth))
 
 
+def _masked_batches(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(B, 1, H, W)`` gray, cleaned depth and bool mask of one shape.
+
+    :raises CameraError: on a wrong rank or mismatched shapes.
+    """
+    gray, depth, mask = (_as_batch(gray, "gray"), _as_batch(depth_m, "depth"),
+                         _as_batch(mask, "mask"))
+    if not gray.shape == depth.shape == mask.shape:
+        raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
+                          f"{tuple(depth.shape)}, {tuple(mask.shape)}")
+    return gray, _clean_depth(depth), mask.bool()
+
+
 def preprocess_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor,
                      size: tuple[int, int], gray_divisor: float = GRAY_DIVISOR,
                      depth_divisor_m: float = DEPTH_DIVISOR_M) -> dict[str, torch.Tensor]:
@@ -128,13 +142,7 @@ def preprocess_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tens
     :raises CameraError: on mismatched shapes or a bad size.
     """
     size = _check_size(size)
-    gray, depth, mask = (_as_batch(gray, "gray"), _as_batch(depth_m, "depth"),
-                         _as_batch(mask, "mask"))
-    if not gray.shape == depth.shape == mask.shape:
-        raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
-                          f"{tuple(depth.shape)}, {tuple(mask.shape)}")
-    mask = mask.bool()
-    depth = _clean_depth(depth)
+    gray, depth, mask = _masked_batches(gray, depth_m, mask)
     gray_r, coverage = masked_area_resize(gray.float(), mask, size)
     depth_r, _ = masked_area_resize(depth, mask & (depth > 0), size)
     keep = (coverage >= MASK_COVERAGE).float()
@@ -285,11 +293,7 @@ def preprocess_crop_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch
     :raises CameraError: on mismatched shapes, a bad K or size, or a mask without depth.
     """
     size = _check_size(size)
-    gray, depth, mask = (_as_batch(gray, "gray"), _as_batch(depth_m, "depth"),
-                         _as_batch(mask, "mask"))
-    if not gray.shape == depth.shape == mask.shape:
-        raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
-                          f"{tuple(depth.shape)}, {tuple(mask.shape)}")
+    gray, depth, mask = _masked_batches(gray, depth_m, mask)
     B = gray.shape[0]
     K = torch.as_tensor(K, dtype=torch.float64, device=gray.device)
     if K.shape == (3, 3):
@@ -298,8 +302,6 @@ def preprocess_crop_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch
             or (K[:, 1, 1] <= 0).any():
         raise CameraError(f"K must be (3, 3) or ({B}, 3, 3) intrinsics with positive focal "
                           f"lengths, got shape {tuple(K.shape)}")
-    mask = mask.bool()
-    depth = _clean_depth(depth)
     anchor = shoe_anchor(depth, mask, K)
     grays, depths = [], []
     for b in range(B):
