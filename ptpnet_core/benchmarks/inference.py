@@ -16,14 +16,18 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from ptpnet_core.checkpoint import build_model, load_checkpoint
 from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig
 from ptpnet_core.models.unet import UNet, UNetConfig
-from ptpnet_core.predictor import TrajectoryPredictor, resolve_device
+from ptpnet_core.paths import models_dir
+from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor, resolve_device
 
 DEFAULT_N = 50
 WARMUP = 3
 PAPER_MAX_N = 10
 FRAME_SIZE = (480, 640)
+# The cell camera's default size (config/sim_camera.yaml: 0.5 of 640x480).
+CELL_FRAME_SIZE = (240, 320)
 
 
 def _interleaved(workloads: dict[str, tuple[Callable[[], object], int]],
@@ -68,6 +72,28 @@ def _net_call(config: PtPNetConfig, device: torch.device,
     return lambda: model(gray, depth, anchor)
 
 
+def _frame(size: tuple[int, int], rng: np.random.Generator
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A random gray/depth frame of ``size`` with a shoe-sized mask in the middle, and the
+    D435's intrinsics at that size."""
+    h, w = size
+    gray_u8 = rng.integers(0, 256, size, dtype=np.uint8)
+    depth_m = rng.uniform(0.4, 1.0, size).astype(np.float32)
+    mask = np.zeros(size, dtype=bool)
+    mask[h // 4:3 * h // 4, w // 4:3 * w // 4] = True
+    s = w / FRAME_SIZE[1]
+    K = np.array([[615.0 * s, 0.0, (w - 1) / 2], [0.0, 615.0 * s, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    return gray_u8, depth_m, mask, K
+
+
+def _shipped_unet(device: torch.device) -> MaskPredictor | None:
+    """The shipped UNet (``models/unet``), whose size is the one the segmentation node runs."""
+    path = models_dir() / "unet" / "model.pt"
+    if not path.is_file():
+        return None
+    return MaskPredictor(build_model(load_checkpoint(path, kind="unet")), device)
+
+
 def _measure(n: int, device: torch.device, seed: int) -> dict:
     gen = torch.Generator().manual_seed(seed)
     compact, crop = PtPNetConfig.compact(), PtPNetConfig.compact_crop()
@@ -75,21 +101,24 @@ def _measure(n: int, device: torch.device, seed: int) -> dict:
     unet = UNet(unet_config).eval().to(device).to(memory_format=torch.channels_last)
     image = _inputs(unet_config.input_size, 2, device, gen)
     rng = np.random.default_rng(seed)
-    gray_u8 = rng.integers(0, 256, FRAME_SIZE, dtype=np.uint8)
-    depth_m = rng.uniform(0.4, 1.0, FRAME_SIZE).astype(np.float32)
-    mask = np.zeros(FRAME_SIZE, dtype=bool)
-    mask[120:360, 160:480] = True
+    gray_u8, depth_m, mask, K = _frame(FRAME_SIZE, rng)
+    cell = _frame(CELL_FRAME_SIZE, rng)
     predictor = TrajectoryPredictor(PtPNet(compact), device)
     crop_predictor = TrajectoryPredictor(PtPNet(crop), device)
-    K = np.array([[615.0, 0.0, 319.5], [0.0, 615.0, 239.5], [0.0, 0.0, 1.0]])
-    figures = _interleaved({
+    workloads = {
         "compact": (_net_call(compact, device, gen), n),
         "compact_crop": (_net_call(crop, device, gen), n),
         "densenet169": (_net_call(PtPNetConfig(), device, gen), min(n, PAPER_MAX_N)),
         "unet": (lambda: unet(image), n),
         "compact_predict": (lambda: predictor.predict(gray_u8, depth_m, mask), n),
         "compact_crop_predict": (lambda: crop_predictor.predict(gray_u8, depth_m, mask, K), n),
-    }, device)
+        "compact_crop_predict_320": (lambda: crop_predictor.predict(*cell), n),
+    }
+    shipped_unet = _shipped_unet(device)
+    if shipped_unet is not None:
+        workloads["unet_shipped_predict"] = (lambda: shipped_unet.predict(gray_u8, depth_m), n)
+        workloads["unet_shipped_predict_320"] = (lambda: shipped_unet.predict(*cell[:2]), n)
+    figures = _interleaved(workloads, device)
     out = {}
     for name, (median, p95) in figures.items():
         out[f"{name}_ms"] = median
@@ -102,9 +131,13 @@ def run(args: argparse.Namespace) -> dict:
     """Figures: ``compact_ms``, ``compact_crop_ms`` (the compact backbone on the shoe-centred
     crop, ``PtPNetConfig.compact_crop``), ``densenet169_ms``, ``speedup``, ``unet_ms``,
     ``compact_predict_ms`` and ``compact_crop_predict_ms`` (a whole 480×640 frame through
-    ``TrajectoryPredictor``: validation, preprocessing, network, SO(3) projection), each with
-    a ``*_p95_ms``, measured on the CPU at 1 thread and at torch's default thread count; the
-    top-level figures are those of the thread count with the faster compact network
+    ``TrajectoryPredictor``: validation, preprocessing, network, SO(3) projection),
+    ``compact_crop_predict_320_ms`` (the same for a 240×320 frame, the cell camera's default)
+    and, when ``models/unet`` holds the shipped UNet, ``unet_shipped_predict_ms`` and
+    ``unet_shipped_predict_320_ms`` (a whole frame through it, as the segmentation node runs
+    it: resize, network, logits back to full size, threshold), each with a ``*_p95_ms``,
+    measured on the CPU at 1 thread and at torch's default thread count; the top-level figures
+    are those of the thread count with the faster compact network
     (``threads``), and ``by_threads`` holds all. On a busy small CPU, one thread is often much
     faster than several that wait for each other.
     """

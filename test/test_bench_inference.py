@@ -1,0 +1,24 @@
+"""``ptpnet bench inference``: the figures the issue names are there, measured, and consistent."""
+
+import argparse
+import math
+
+from ptpnet_core.benchmarks import inference
+from ptpnet_core.paths import models_dir
+
+
+def test_bench_inference_reports_every_network_and_whole_frame_figure(monkeypatch):
+    monkeypatch.setattr(inference, "WARMUP", 1)
+    out = inference.run(argparse.Namespace(n=2, seed=0))
+    names = ["compact", "compact_crop", "densenet169", "unet", "compact_predict",
+             "compact_crop_predict", "compact_crop_predict_320"]
+    if (models_dir() / "unet" / "model.pt").is_file():
+        names += ["unet_shipped_predict", "unet_shipped_predict_320"]
+    for name in names:
+        median, p95 = out[f"{name}_ms"], out[f"{name}_p95_ms"]
+        assert math.isfinite(median) and 0 < median <= p95, name
+    assert out["speedup"] == out["densenet169_ms"] / out["compact_ms"]
+    # The two stream DenseNet-169 is the paper's: far heavier than the compact net everywhere.
+    assert out["speedup"] > 2
+    assert str(out["threads"]) in out["by_threads"]
+    assert out["compact_crop_input"] == [96, 96]
