@@ -49,6 +49,9 @@ from ptpnet_ros.cell import (
 BENCH_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_to_robot",
                "trajectory_streamer", "sim_arm")
 WARMUP_FRAMES = 10
+# Longest wait, after the measured frames, for the execution in flight to report its first
+# setpoint latency (a pick trajectory takes a few seconds of arm motion).
+EXECUTION_WAIT_S = 30.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -208,6 +211,12 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         # Let the last frames through the chain (bounded) before counting what came out.
         settle = time.monotonic() + 2.0
         while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+        # The streamer reports the first setpoint's latency when an execution ends, and one
+        # execution outlasts the measured frames (seconds of arm motion): let the one in flight
+        # finish (bounded), or the figure would never have a sample.
+        settle = time.monotonic() + EXECUTION_WAIT_S
+        while not idle[0] and time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
     finally:
         if executor is not None:
