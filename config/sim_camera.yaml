@@ -12,7 +12,12 @@ sim_camera:
     distractors: 0
     workspace_x: [0.35, 0.65]   # metres, base_link
     workspace_y: [-0.2, 0.2]
-    image_scale: 1.0            # fraction of config/camera.yaml's 640x480
+    # Fraction of config/camera.yaml's 640x480. 0.5 = 320x240: the resolution the networks
+    # were trained and evaluated at, and a quarter of the bytes through every node of the chain
+    # (on the 2-core machine 640x480 doubles the image -> trajectory latency). A RealSense does
+    # the same with rgb_camera.color_profile:=320x240x30 and align_depth.enable:=true (depth is
+    # aligned to the colour image's size). The nodes take any size.
+    image_scale: 0.5
     depth_noise: true
     depth_scale: 0.001          # metres per 16UC1 unit
     frame_id: camera_color_optical_frame

@@ -89,9 +89,9 @@ class SimCameraConfig:
     workspace_y: tuple[float, ...] = field(default=(-0.2, 0.2), metadata={
         "description": "[low, high] of the shoe origin's y in base_link, metres",
         "range": (-2.0, 2.0)})
-    image_scale: float = field(default=1.0, metadata={
+    image_scale: float = field(default=0.5, metadata={
         "description": "image size as a fraction of config/camera.yaml's (intrinsics scaled "
-                       "with it)",
+                       "with it); 0.5 = 320x240, the networks' training resolution",
         "range": (0.05, 1.0)})
     depth_noise: bool = field(default=True, metadata={
         "description": "apply the D435 depth error model of config/camera.yaml"})

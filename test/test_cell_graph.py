@@ -112,8 +112,10 @@ def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
                "--without", "sim_camera", "--without", "rgbd_ingest", "--without",
                "segmentation", "--without", "inference", "--without", "camera_to_robot",
                "--param", "pick_coordinator:trajectory_timeout_s:=600.0", "--timeout", "600"]
+    # faulthandler: a runner that hangs after the SIGINT is sent SIGABRT below, and then
+    # prints where each of its threads was (the open bug this test is marked with).
     runner = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True)
+                              text=True, env=dict(os.environ, PYTHONFAULTHANDLER="1"))
     pids = {}
     try:
         for line in runner.stderr:
@@ -125,7 +127,13 @@ def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
         assert set(pids) == {"trajectory_streamer", "sim_arm", "pick_coordinator"}
         # The runner now waits on a /pick_shoe that waits for a trajectory nobody sends.
         runner.send_signal(signal.SIGINT)
-        _, err = runner.communicate(timeout=60)
+        try:
+            _, err = runner.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            runner.send_signal(signal.SIGABRT)
+            _, err = runner.communicate(timeout=30)
+            pytest.fail(f"the runner did not exit within 60 s of SIGINT; its threads at "
+                        f"SIGABRT:\n{err[-6000:]}")
     finally:
         if runner.poll() is None:
             runner.kill()
