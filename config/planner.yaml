@@ -30,6 +30,13 @@ clearance_margin_m: 0.004
 # A shoe whose opening leaves no goal pose at clearance_margin_m (a tight football-boot collar) is
 # planned at this margin instead.
 narrow_clearance_margin_m: 0.002
+# More clearance on the way in (0 = off): a pose whose catch point is farther than
+# approach_zone_radius_m from the goal's needs approach_clearance_m instead of the margin.
+# Shortcut smoothing pulls the path taut, so without it the approach skims the heel's rim at
+# the margin. A shoe no plan reaches with it is planned at the margin alone. Off here (the
+# paper's expert and Experiment 1); config/dataset_clear.yaml turns it on for training data.
+approach_clearance_m: 0.0
+approach_zone_radius_m: 0.05
 penetration_tolerance_m: 0.001
 # Budgets of one plan.
 max_iterations: 20000

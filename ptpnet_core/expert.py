@@ -28,7 +28,12 @@ that picks: its reason counts the candidates by failed criterion) and ``not_pick
 Margins. Poses are free at ``clearance_margin_m`` (4 mm: Experiment 1 places the shoe with a
 few millimetres of error, and an approach that grazes the collar at the judge's 2 mm tolerance
 scrapes it there). A shoe whose opening leaves no goal at that margin is planned at
-``narrow_clearance_margin_m`` instead (its goal line says so).
+``narrow_clearance_margin_m`` instead (its goal line says so). With ``approach_clearance_m``
+above the margin, poses whose catch point is farther than ``approach_zone_radius_m`` from the
+goal's need that much clearance instead (``rrt.ZonedEdgeChecker``): shortcut smoothing pulls a
+path taut against whatever it passes, so without it the approach skims the heel's rim at the
+margin, and a network imitating it, a few millimetres off, scrapes the rim. A shoe that no plan
+reaches with the larger clearance is planned at the margin alone (its reason says so).
 
 Waypoints: how the paper's "one lift waypoint 20 cm above the goal" and "9 evenly spaced
 waypoints from the smoothed trajectory" are read here. The executed trajectory is the piecewise
@@ -119,6 +124,8 @@ class ExpertConfig:
     greedy_extend: bool = True
     clearance_margin_m: float = 0.004
     narrow_clearance_margin_m: float = 0.002
+    approach_clearance_m: float = 0.0
+    approach_zone_radius_m: float = 0.05
     penetration_tolerance_m: float = 0.001
     max_iterations: int = 20000
     time_limit_s: float = 2.0
@@ -157,11 +164,16 @@ class ExpertConfig:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"planner.{name} must be a positive number, got {value!r}")
         for name in ("sampling_margin_m", "sampling_headroom_m", "clearance_margin_m",
-                     "narrow_clearance_margin_m",
+                     "narrow_clearance_margin_m", "approach_clearance_m",
                      "placement_error_m", "placement_yaw_error_deg", "goal_capture_slack_m"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"planner.{name} must be a number >= 0, got {value!r}")
+        if not (isinstance(self.approach_zone_radius_m, (int, float))
+                and math.isfinite(self.approach_zone_radius_m)
+                and self.approach_zone_radius_m > 0):
+            raise ConfigError(f"planner.approach_zone_radius_m must be a positive number, got "
+                              f"{self.approach_zone_radius_m!r}")
         if not isinstance(self.table_z_m, (int, float)) or not math.isfinite(self.table_z_m):
             raise ConfigError(f"planner.table_z_m must be a finite number, got "
                               f"{self.table_z_m!r}")
@@ -567,8 +579,15 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
     hook = checker.hook
     radius = float(hook.max_radius_m())
     resolution = config.edge_resolution_m(checker.lipschitz)
-    edges = rrt.DiscretisedEdgeChecker(checker.clearance, radius, resolution,
-                                       config.clearance_margin_m, checker.lipschitz)
+    zoned = config.approach_clearance_m > config.clearance_margin_m
+    if zoned:
+        edges = rrt.ZonedEdgeChecker(checker.clearance, radius, resolution,
+                                     config.clearance_margin_m, config.approach_clearance_m,
+                                     goals[0][0][:3, 3], config.approach_zone_radius_m,
+                                     checker.lipschitz)
+    else:
+        edges = rrt.DiscretisedEdgeChecker(checker.clearance, radius, resolution,
+                                           config.clearance_margin_m, checker.lipschitz)
     rng = np.random.default_rng(seed)
     T_W_S = se3.make_transform(np.eye(3), [0.0, 0.0, -config.table_z_m])
     robust_floor = _robust_floor(checker.judge_config)
@@ -578,6 +597,8 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
     while k < len(goals):
         if attempt is not None and time.perf_counter() - t0 >= config.time_limit_s:
             break
+        if zoned:
+            edges.set_zone_centre(goals[k][0][:3, 3])
         attempt = dataclasses.replace(
             _plan_to_goal(shoe, config, goals[k][0], hook, edges, radius, resolution, rng, t0,
                           iterations), goal=k)
@@ -604,6 +625,19 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
             if judged.status == ExpertStatus.SUCCESS:
                 attempt = judged
                 break
+    if attempt.status != ExpertStatus.SUCCESS and zoned:
+        # No approach keeps the larger clearance (a tight or tall collar): plan this shoe with
+        # the margin alone, and say so.
+        plain = plan_expert(shoe, dataclasses.replace(config, approach_clearance_m=0.0), seed,
+                            checker)
+        why = "; ".join(failures) or f"{attempt.status}: {attempt.reason}"
+        return dataclasses.replace(
+            plain, reason=f"{plain.reason}; planned without the approach clearance of "
+                          f"{config.approach_clearance_m * 1000:g} mm, which no plan kept "
+                          f"({why})",
+            plan_time_s=plain.plan_time_s + time.perf_counter() - t0,
+            collision_checks=plain.collision_checks + edges.checks,
+            iterations=plain.iterations + iterations)
     goal_S, goal_text = goals[attempt.goal]
     reason = attempt.reason
     if attempt.status == ExpertStatus.SUCCESS:

@@ -366,16 +366,23 @@ class DiscretisedEdgeChecker:
         self.checks += len(T)
         return np.asarray(self._clearance(T), dtype=np.float64)
 
+    def margins(self, T: np.ndarray) -> np.ndarray | float:
+        """The clearance each of the (M, 4, 4) poses needs to be free: ``margin_m`` here."""
+        return self.margin_m
+
+    def _free(self, T: np.ndarray) -> bool:
+        T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
+        return bool((self.clearances(T) >= self.margins(T)).all())
+
     def pose_free(self, T: np.ndarray) -> bool:
-        return bool(self.clearances(T)[0] >= self.margin_m)
+        return self._free(T)
 
     def edge_free(self, T_a: np.ndarray, T_b: np.ndarray) -> bool:
-        """True when every pose of the discretised edge (ends included) has clearance ≥ m.
+        """True when every pose of the discretised edge (ends included) is free.
         The far end is checked alone first: most edges that fail, fail there, for one check."""
         if not self.pose_free(T_b):
             return False
-        poses = discretise_edge(T_a, T_b, self.radius_m, self.resolution_m)[:-1]
-        return bool((self.clearances(poses) >= self.margin_m).all())
+        return self._free(discretise_edge(T_a, T_b, self.radius_m, self.resolution_m)[:-1])
 
     def path_free(self, path: np.ndarray) -> bool:
         """True when every edge of the piecewise-interpolated (K, 4, 4) path is free, checked in
@@ -383,9 +390,51 @@ class DiscretisedEdgeChecker:
         path = np.asarray(path, dtype=np.float64)
         if len(path) == 1:
             return self.pose_free(path[0])
-        poses = np.concatenate([discretise_edge(a, b, self.radius_m, self.resolution_m)
-                                for a, b in itertools.pairwise(path)])
-        return bool((self.clearances(poses) >= self.margin_m).all())
+        return self._free(np.concatenate([discretise_edge(a, b, self.radius_m,
+                                                          self.resolution_m)
+                                          for a, b in itertools.pairwise(path)]))
+
+
+class ZonedEdgeChecker(DiscretisedEdgeChecker):
+    """A ``DiscretisedEdgeChecker`` that asks for more clearance away from one point: a pose
+    whose origin is more than ``zone_radius_m`` from ``zone_centre`` is free at ``far_margin_m``,
+    one inside that ball at ``margin_m``.
+
+    The expert uses it to keep its approach well clear of the shoe until the hook is close to
+    the goal, where the opening leaves room only for the small margin. The resolution is still
+    the one for ``margin_m``, so every free edge keeps ``margin_m − L·δ/2`` all along, and the
+    checked poses in the far zone keep ``far_margin_m``.
+
+    :param zone_centre: (3,) the point (normally the goal's position); ``set_zone_centre``
+        moves it, e.g. for the next goal.
+    :param zone_radius_m: radius of the small-margin ball (metres, > 0).
+    :param far_margin_m: the clearance needed outside it (metres, ≥ ``margin_m``).
+    :raises ConfigError: on a bad radius or margin.
+    """
+
+    def __init__(self, clearance: Callable[[np.ndarray], np.ndarray], radius_m: float,
+                 resolution_m: float, margin_m: float, far_margin_m: float,
+                 zone_centre: np.ndarray, zone_radius_m: float, lipschitz: float = 1.0) -> None:
+        super().__init__(clearance, radius_m, resolution_m, margin_m, lipschitz)
+        if not far_margin_m >= margin_m:
+            raise ConfigError(f"far_margin_m must be >= margin_m ({margin_m}), got "
+                              f"{far_margin_m!r}")
+        if not zone_radius_m > 0:
+            raise ConfigError(f"zone_radius_m must be > 0 metres, got {zone_radius_m!r}")
+        self.far_margin_m = float(far_margin_m)
+        self.zone_radius_m = float(zone_radius_m)
+        self.set_zone_centre(zone_centre)
+
+    def set_zone_centre(self, centre: np.ndarray) -> None:
+        centre = np.asarray(centre, dtype=np.float64).reshape(-1)
+        if centre.shape != (3,) or not np.isfinite(centre).all():
+            raise ConfigError(f"zone_centre must be 3 finite numbers, got {centre.tolist()}")
+        self.zone_centre = centre
+
+    def margins(self, T: np.ndarray) -> np.ndarray:
+        T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
+        far = np.linalg.norm(T[:, :3, 3] - self.zone_centre, axis=1) > self.zone_radius_m
+        return np.where(far, self.far_margin_m, self.margin_m)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -217,6 +217,10 @@ def test_config_is_validated_with_named_fields(tmp_path, config):
         dataclasses.replace(config, goal_yaw_deg=[])
     with pytest.raises(ConfigError, match=r"planner\.goal_search must be true or false"):
         dataclasses.replace(config, goal_search="yes")
+    with pytest.raises(ConfigError, match=r"planner\.approach_clearance_m must be a number >= 0"):
+        dataclasses.replace(config, approach_clearance_m=-0.01)
+    with pytest.raises(ConfigError, match=r"planner\.approach_zone_radius_m must be a positive"):
+        dataclasses.replace(config, approach_zone_radius_m=0.0)
     path = tmp_path / "planner.yaml"
     path.write_text("step_m: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
@@ -246,3 +250,40 @@ def test_sdf_is_cached_and_reused(config, tmp_path):
     files[0].write_bytes(b"truncated")  # a broken cache entry is rebuilt, not fatal
     rebuilt = expert.shoe_sdf(shoe, config.sdf_voxel_m, tmp_path)
     np.testing.assert_array_equal(rebuilt.values, first.values)
+
+
+def test_approach_clearance_keeps_the_approach_off_the_shoe_until_near_the_goal(
+        config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers("pump_000")
+    base = expert.plan_expert(shoe, config, 0, checker)
+    far = dataclasses.replace(config, approach_clearance_m=0.010, approach_zone_radius_m=0.05)
+    plan = expert.plan_expert(shoe, far, 0, checker)
+    assert base.success and plan.success, plan.reason
+    assert "without the approach clearance" not in plan.reason
+    approach = checker.collision.path_poses(plan.waypoints_S[:8], step_m=0.001)
+    clearance = checker.clearance(approach)
+    outside = np.linalg.norm(approach[:, :3, 3] - plan.goal_S[:3, 3], axis=1) > 0.05
+    assert outside.any()
+    # Checked poses keep 10 mm; between them the guarantee is the margin's (module docstring),
+    # and this 1 mm re-sampling finds none below 10 mm less half a resolution's slack.
+    slack = checker.lipschitz * far.edge_resolution_m(checker.lipschitz) / 2
+    assert clearance[outside].min() >= 0.010 - slack
+    base_approach = checker.collision.path_poses(base.waypoints_S[:8], step_m=0.001)
+    base_outside = np.linalg.norm(base_approach[:, :3, 3] - base.goal_S[:3, 3], axis=1) > 0.05
+    assert clearance[outside].min() > checker.clearance(base_approach)[base_outside].min()
+    # Still a pick, and still free at the margin near the goal.
+    assert plan.verdict.success
+    assert clearance.min() >= -config.penetration_tolerance_m
+
+
+def test_a_shoe_no_plan_reaches_with_the_approach_clearance_is_planned_without_it(
+        config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers("pump_000")
+    # 30 cm of clearance: even the start pose is too close to the table.
+    impossible = dataclasses.replace(config, approach_clearance_m=0.30, time_limit_s=2.0)
+    plan = expert.plan_expert(shoe, impossible, 0, checker)
+    assert plan.success
+    assert "planned without the approach clearance of 300 mm, which no plan kept" in plan.reason
+    plain = expert.plan_expert(shoe, dataclasses.replace(impossible, approach_clearance_m=0.0), 0,
+                               checker)
+    np.testing.assert_array_equal(plan.waypoints_S, plain.waypoints_S)

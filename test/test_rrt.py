@@ -310,3 +310,34 @@ def test_jitted_fast_paths_match_se3(seed):
     reference = (np.linalg.norm(T[1:, :3, 3] - T[:-1, :3, 3], axis=1)
                  + 0.3 * se3.rotation_angle(dR))
     np.testing.assert_allclose(rrt.motion_bound(T[:-1], T[1:], 0.3), reference, atol=1e-9)
+
+
+def test_zoned_checker_asks_more_clearance_away_from_its_centre():
+    # Clearance = height of the body origin above the plane z = 0.
+    def height(T):
+        return np.asarray(T).reshape(-1, 4, 4)[:, 2, 3].copy()
+
+    checker = rrt.ZonedEdgeChecker(height, 0.01, 0.001, 0.004, 0.010, [0.0, 0.0, 0.0], 0.05)
+
+    def at(x, z):
+        return se3.make_transform(np.eye(3), [x, 0.0, z])
+
+    # 6 mm above the plane: free near the centre (margin 4 mm), not 10 cm away (10 mm).
+    assert checker.pose_free(at(0.02, 0.006))
+    assert not checker.pose_free(at(0.10, 0.006))
+    assert checker.pose_free(at(0.10, 0.011))
+    np.testing.assert_array_equal(checker.margins(np.stack([at(0.02, 0.0), at(0.10, 0.0)])),
+                                  [0.004, 0.010])
+    # An edge at 6 mm is free inside the zone and stops being free where it leaves it.
+    assert checker.edge_free(at(0.0, 0.006), at(0.04, 0.006))
+    assert not checker.edge_free(at(0.0, 0.006), at(0.08, 0.006))
+    assert not checker.path_free(np.stack([at(0.0, 0.006), at(0.04, 0.006), at(0.08, 0.006)]))
+    # The zone follows its centre.
+    checker.set_zone_centre([0.10, 0.0, 0.0])
+    assert checker.pose_free(at(0.10, 0.006)) and not checker.pose_free(at(0.0, 0.006))
+    with pytest.raises(ConfigError, match="far_margin_m"):
+        rrt.ZonedEdgeChecker(height, 0.01, 0.001, 0.004, 0.002, [0, 0, 0], 0.05)
+    with pytest.raises(ConfigError, match="zone_radius_m"):
+        rrt.ZonedEdgeChecker(height, 0.01, 0.001, 0.004, 0.010, [0, 0, 0], 0.0)
+    with pytest.raises(ConfigError, match="zone_centre"):
+        checker.set_zone_centre([0.0, np.nan, 0.0])
