@@ -384,6 +384,10 @@ def run_graph_command(prog: str, name: str, doc: str, add_args: Callable, run: C
 
     # A SIGTERM (from `ptpnet cell`, a test or a supervisor) stops the run like a Ctrl-C.
     signal.signal(signal.SIGTERM, terminate)
+    # And SIGINT always is a Ctrl-C: a process started in the background by a non-interactive
+    # shell (CI scripts, `cmd &`, nohup) inherits SIGINT ignored, and Python then installs no
+    # KeyboardInterrupt handler, so the runner went on as if nothing had been sent.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         figures = run(args, progress=lambda line: print(line, file=sys.stderr, flush=True))
     except PtpnetError as exc:

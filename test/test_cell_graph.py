@@ -102,9 +102,6 @@ def test_a_missing_node_gives_a_bounded_clear_failure(tmp_path, ros_domain_id, m
     assert_all_gone(figures["shutdown"])
 
 
-@pytest.mark.xfail(reason="known bug, open (2026-12-17): in both fresh-clone CI runs of the day "
-                   "the runner did not exit within 60 s of SIGINT; alone (also in the CI clone "
-                   "after the run) it exits in ~5 s. See the closing note", strict=False)
 def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
     # Only the motion nodes: nothing here needs the networks.
     command = [sys.executable, "-m", "ptpnet_ros.cell", "--picks", "1000", "--domain-id",
@@ -112,10 +109,14 @@ def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
                "--without", "sim_camera", "--without", "rgbd_ingest", "--without",
                "segmentation", "--without", "inference", "--without", "camera_to_robot",
                "--param", "pick_coordinator:trajectory_timeout_s:=600.0", "--timeout", "600"]
+    # Started with SIGINT ignored, as a background job of a non-interactive shell (a CI script)
+    # is: Python then installs no KeyboardInterrupt handler unless the runner does, and the
+    # runner used to go on for good (this test failed in CI and passed in a terminal).
     # faulthandler: a runner that hangs after the SIGINT is sent SIGABRT below, and then
-    # prints where each of its threads was (the open bug this test is marked with).
+    # prints where each of its threads was.
     runner = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, env=dict(os.environ, PYTHONFAULTHANDLER="1"))
+                              text=True, env=dict(os.environ, PYTHONFAULTHANDLER="1"),
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     pids = {}
     try:
         for line in runner.stderr:
