@@ -415,6 +415,22 @@ def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
 # The judge
 
 
+def _chord_indices(points: np.ndarray, min_step_m: float) -> np.ndarray:
+    """Indices of the (K, 3) ``points`` kept so that consecutive kept points are at least
+    ``min_step_m`` apart; the first and the last are always kept, a shorter remainder at the end
+    joining the chord before it."""
+    keep = [0]
+    for i in range(1, len(points)):
+        if np.linalg.norm(points[i] - points[keep[-1]]) >= min_step_m:
+            keep.append(i)
+    if keep[-1] != len(points) - 1:
+        if len(keep) > 1:
+            keep[-1] = len(points) - 1
+        else:
+            keep.append(len(points) - 1)
+    return np.array(keep, dtype=np.int64)
+
+
 def segment_lift(z: np.ndarray, horizontal: np.ndarray, config: JudgeConfig) -> int | None:
     """Index where the final lift begins, or None if the path has no lift.
 
@@ -495,9 +511,16 @@ class _Judgement:
 
     def run(self) -> Verdict:
         z = self.path_W[:, 2, 3]
-        horizontal = np.zeros(len(z))
-        horizontal[1:] = np.linalg.norm(np.diff(self.path_W[:, :2, 3], axis=0), axis=1)
-        start = segment_lift(z, horizontal, self.cfg)
+        # The lift's direction is judged on chords of at least max_step_m, the judge's own
+        # resolution: an executed (timed) path decelerates into its last poses in steps of
+        # tens of micrometres whose direction wanders (a joint-space curl of a few hundredths
+        # of a millimetre), and judged step by step such a tail "tilted" every lift in the cell.
+        keep = _chord_indices(self.path_W[:, :3, 3], self.cfg.max_step_m)
+        kept = self.path_W[keep]
+        horizontal = np.zeros(len(keep))
+        horizontal[1:] = np.linalg.norm(np.diff(kept[:, :2, 3], axis=0), axis=1)
+        start = segment_lift(kept[:, 2, 3], horizontal, self.cfg)
+        start = None if start is None else int(keep[start])
         approach = self.path_W if start is None else self.path_W[:start + 1]
         figures = {"end_of_approach_index": start}
         failure = self._check_approach(approach, figures)

@@ -312,8 +312,11 @@ class RobotModel:
                  joint_names: tuple[str, ...], T_flange_E: np.ndarray,
                  position_lower: np.ndarray | None, position_upper: np.ndarray | None,
                  max_velocity: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray,
-                 home: np.ndarray, ik: IKSettings) -> None:
-        """See :meth:`from_config` for the meaning of each argument.
+                 home: np.ndarray, ik: IKSettings,
+                 tool_points_E: np.ndarray | None = None) -> None:
+        """See :meth:`from_config` for the meaning of each argument. ``tool_points_E`` (P, 3):
+        the points of the tool, in E, whose paths the deviation bounds hold for (default E's
+        origin alone; :meth:`from_config` with a hook adds its finger tip and shaft top).
 
         :raises ConfigError: on a URDF that fails to parse, unknown frames or joints, joint names
             out of the model's order, or a home configuration outside the limits.
@@ -345,6 +348,13 @@ class RobotModel:
         self.T_flange_E = T_flange_E
         self._T_E_flange = np.linalg.inv(T_flange_E)
         self.ik = ik
+        points = np.zeros((1, 3)) if tool_points_E is None else np.asarray(tool_points_E,
+                                                                            dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or not len(points) \
+                or not np.isfinite(points).all():
+            raise ConfigError(f"tool_points_E must be (P, 3) finite points, got shape "
+                              f"{points.shape}")
+        self.tool_points_E = points
 
         flange = model.frames[model.getFrameId(flange_frame)]
         self.tool_frame_id = model.addFrame(pin.Frame(
@@ -444,11 +454,23 @@ class RobotModel:
                        _number_list(data, "max_velocity", n, path),
                        _number_list(data, "max_acceleration", n, path),
                        _number_list(data, "max_jerk", n, path),
-                       _number_list(data, "home", n, path), ik)
+                       _number_list(data, "home", n, path), ik, cls._tool_points(hook))
         except ConfigError as exc:
             if str(exc).startswith(str(path)):
                 raise
             raise _fail(path, str(exc)) from exc
+
+    @staticmethod
+    def _tool_points(hook: object | None) -> np.ndarray | None:
+        """E's origin, the finger tip and the shaft top of a hook (the L's ends: a turn of E
+        that keeps its origin on the path swings them most); None for a bare mount."""
+        if hook is None:
+            from ptpnet_core.hook import load_hook
+
+            hook = load_hook()
+        if isinstance(hook, np.ndarray) or not hasattr(hook, "finger_tip"):
+            return None
+        return np.array([np.zeros(3), hook.finger_tip(), hook.shaft_top()])
 
     @staticmethod
     def _hook_mount(hook: object | None) -> np.ndarray:
@@ -509,6 +531,11 @@ class RobotModel:
             pin.framesForwardKinematics(model, data, q)
             out[k] = (self._T_base_world * data.oMf[fid]).homogeneous
         return out
+
+    def fk_tool_points(self, Q: np.ndarray) -> np.ndarray:
+        """(K, P, 3) positions in base_link of the ``tool_points_E`` for joint rows Q (K, 6)."""
+        T = self.fk_batch(Q)
+        return np.einsum("kij,pj->kpi", T[:, :3, :3], self.tool_points_E) + T[:, None, :3, 3]
 
     def fk_positions(self, Q: np.ndarray) -> np.ndarray:
         """(K, 3) origins of E in base_link, metres, for joint rows Q (K, 6): the translation
@@ -693,8 +720,7 @@ class RobotModel:
                                f"consecutive path points (an IK branch flip or a singularity)")
                     else:
                         Q = q_prev + fractions[:, None] * (result.q - q_prev)
-                        p = self.fk_positions(Q)
-                        dev = _distance_to_segment(p, T_prev[:3, 3], T_new[:3, 3]).max()
+                        dev = self._line_deviation(Q, T_prev, T_new)
                         if dev > line_bound:
                             why = (f"the joint motion leaves the planned path by "
                                    f"{dev * 1000:.1f} mm (limit {line_bound * 1000:.1f} mm)")
@@ -716,6 +742,19 @@ class RobotModel:
                          waypoint_rows=np.array(waypoint_rows, dtype=np.int64),
                          waypoints_base=W.copy(), q_start=q_start.copy(),
                          max_dev_m=float(max_dev_m), robot=self)
+
+    def _line_deviation(self, Q: np.ndarray, T_a: np.ndarray, T_b: np.ndarray) -> float:
+        """Largest distance of a tool point at joint rows Q from the straight segment that
+        point travels between the poses T_a and T_b (a short step: the planned arc is that
+        chord). With E's origin alone, a turn of the hook along the joint-space line would go
+        unbounded: measured in the cell, 4.9 mm at E's origin came with 7.5° of extra turn and
+        6 mm of the finger into the shoe."""
+        pts = self.tool_points_E
+        p = self.fk_tool_points(Q)
+        a = pts @ T_a[:3, :3].T + T_a[:3, 3]
+        b = pts @ T_b[:3, :3].T + T_b[:3, 3]
+        return max(float(_distance_to_segment(p[:, k], a[k], b[k]).max())
+                   for k in range(len(pts)))
 
     def _solve_first(self, T: np.ndarray, q_start: np.ndarray) -> IKResult:
         """IK of the first waypoint from the start state, then, if that fails short of being out

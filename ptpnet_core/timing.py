@@ -285,22 +285,29 @@ def _sample(segments: list, rate_hz: float):
 
 def _path_deviation(joint_path: JointPath, positions: np.ndarray, path_segment: np.ndarray
                     ) -> np.ndarray:
-    """(K,) distance of E's origin at joint rows (K, 6) from the planned hook path near the
-    planned segment each row is timed on (that segment and its two neighbours, so a corner
-    rounded across a waypoint counts against the segment it cuts into, while a far-off part of
-    the path that happens to pass close does not)."""
-    W = joint_path.waypoints_base[:, :3, 3]
-    p = joint_path.robot.fk_positions(positions)
-    if len(W) == 1:
-        return np.linalg.norm(p - W[0], axis=1)
-    a, b = W[:-1], W[1:]
+    """(K,) largest distance of a tool point (``robot.tool_points_E``: E's origin and, with a
+    hook, its finger tip and shaft top) at joint rows (K, 6) from that point's planned path,
+    near the planned segment each row is timed on (that segment and its two neighbours, so a
+    corner rounded across a waypoint counts against the segment it cuts into, while a far-off
+    part of the path that happens to pass close does not). A point's planned path is the
+    polyline through it at the IK's dense path poses (``poses_base``), which lie on the planned
+    path; for E's origin that is the waypoints' straight segments themselves."""
+    robot = joint_path.robot
+    points = robot.tool_points_E
+    poses = joint_path.poses_base
+    p = robot.fk_tool_points(positions)                                    # (K, P, 3)
+    v = np.einsum("nij,pj->npi", poses[:, :3, :3], points) + poses[:, None, :3, 3]  # (N, P, 3)
+    if len(poses) == 1:
+        return np.linalg.norm(p - v[0][None], axis=2).max(axis=1)
+    a, b = v[:-1], v[1:]                                                   # (N-1, P, 3)
+    label = np.asarray(joint_path.segment)[1:]  # each chord belongs to its end's segment
     d = b - a
-    dd = np.einsum("ij,ij->i", d, d)
-    s = np.einsum("kij,ij->ki", p[:, None, :] - a[None], d) / np.where(dd > 0, dd, 1.0)
+    dd = np.einsum("npi,npi->np", d, d)
+    s = np.einsum("knpi,npi->knp", p[:, None] - a[None], d) / np.where(dd > 0, dd, 1.0)
     s = np.clip(np.where(dd > 0, s, 0.0), 0.0, 1.0)
-    dist = np.linalg.norm(p[:, None, :] - (a[None] + s[..., None] * d[None]), axis=2)
-    near = np.abs(np.arange(len(a))[None, :] - path_segment[:, None]) <= 1
-    return np.where(near, dist, np.inf).min(axis=1)
+    dist = np.linalg.norm(p[:, None] - (a[None] + s[..., None] * d[None]), axis=3)  # (K,N-1,P)
+    near = np.abs(label[None, :] - path_segment[:, None]) <= 1
+    return np.where(near[..., None], dist, np.inf).min(axis=1).max(axis=1)
 
 
 def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz: float = 125.0,

@@ -148,6 +148,29 @@ def test_a_path_without_a_lift_does_not_pick(oxford, hook, config):
     assert "no final lift" in v.message
 
 
+def test_a_lift_that_settles_in_micrometre_steps_is_still_a_lift(oxford, hook, config):
+    # A timed (executed) path decelerates into its last pose in steps of tens of micrometres,
+    # and the joint-space motion curls sideways by a fraction of that. Step by step those steps
+    # are "tilted" more than 30°; at the judge's resolution the lift is straight up. Measured
+    # in the cell, this alone failed every pick as an approach penetration.
+    shoe, sdf, plan = oxford
+    path = densify_waypoints(plan, hook, config.max_step_m)
+    end = path[-1]
+    tail = np.repeat(end[None], 6, axis=0)
+    for k, (dz, dx) in enumerate([(86e-6, 58e-6), (63e-6, 50e-6), (43e-6, 34e-6),
+                                  (22e-6, 14e-6), (5e-6, 4e-6), (0.0, 0.0)]):
+        tail[k:, 2, 3] += dz
+        tail[k:, 0, 3] += dx
+    v = judge_pick(shoe, np.eye(4), np.concatenate([path, tail]), hook, config, sdf=sdf)
+    assert v.outcome is Outcome.PICKED, v.message
+    # A lift that really leans is still refused: 45° from vertical over its last 5 cm.
+    leaning = path.copy()
+    top = len(leaning) - 26
+    leaning[top:, 0, 3] += np.linspace(0.0, 0.05, 26)
+    bad = judge_pick(shoe, np.eye(4), leaning, hook, config, sdf=sdf)
+    assert bad.outcome is not Outcome.PICKED
+
+
 # -- bad input -------------------------------------------------------------------------------
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from ptpnet_core import se3
 from ptpnet_core.benchmarks.motion import pick_waypoints
 from ptpnet_core.errors import ConfigError, GeometryError
 from ptpnet_core.kinematics import (
@@ -355,3 +356,22 @@ def test_calibration_missing_or_broken_file(tmp_path):
     broken.write_text("T_base_camera: [1, 2")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_calibration(broken)
+
+
+def test_path_deviation_bounds_the_whole_hook_not_only_its_origin(robot):
+    from ptpnet_core.hook import load_hook
+
+    hook = load_hook()
+    np.testing.assert_allclose(robot.tool_points_E,
+                               [np.zeros(3), hook.finger_tip(), hook.shaft_top()])
+    q = np.array(robot.home)
+    T = robot.fk_batch(q[None])
+    np.testing.assert_allclose(robot.fk_tool_points(q[None])[0],
+                               robot.tool_points_E @ T[0, :3, :3].T + T[0, :3, 3], atol=1e-12)
+    # A pure turn about E's origin: the origin stays on the segment, the finger tip does not.
+    turned = T[0].copy()
+    turned[:3, :3] = turned[:3, :3] @ se3.rot_z(np.radians(10.0))
+    dev = robot._line_deviation(q[None], turned, turned)
+    arm = max(np.linalg.norm(hook.finger_tip()[:2]), np.linalg.norm(hook.shaft_top()[:2]))
+    assert dev == pytest.approx(2 * arm * np.sin(np.radians(5.0)), rel=1e-6)
+    assert robot._line_deviation(q[None], T[0], T[0]) < 1e-12
