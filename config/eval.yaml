@@ -2,9 +2,11 @@
 # to this folder; metres and pixels.
 
 # Splits and expert trajectories: from this dataset's manifest when it exists (the plans the
-# network trained on), else from dataset_config (its splits, planner and seeds).
-dataset: data/ptpnet
-dataset_config: dataset.yaml
+# network trained on), else from dataset_config (its splits, planner and seeds). The shipped
+# PtPNet was trained last on data/ptpnet_clear (config/dataset_clear.yaml): its errors are
+# measured against that expert. The held-out shoes are the same in every dataset config.
+dataset: data/ptpnet_clear
+dataset_config: dataset_clear.yaml
 
 # The cell: the camera (intrinsics and D435 depth model), its pose over the table (W =
 # base_link, table top z = 0), the judge's tolerances and the hook.

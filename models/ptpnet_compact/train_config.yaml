@@ -14,7 +14,7 @@ model:
   input_mode: shoe_crop
   crop_m: 0.36
   depth_range_m: 0.25
-dataset: data/ptpnet_v2
+dataset: data/ptpnet_clear
 train_split: train
 val_splits:
 - held_out_instances
@@ -32,7 +32,7 @@ augment:
     max_attempts: 20
     image_model: paper
   segmentation:
-    enabled: false
+    enabled: true
     morph_prob: 0.5
     max_morph_px: 3
     jitter_prob: 0.5
@@ -48,16 +48,17 @@ loss:
   rotation_weight: 1.0
   waypoint_weights: null
 subset_fraction: 1.0
-lr: 0.001
+init_from: runs/ptpnet_wide/best.pt
+lr: 0.0005
 lr_milestones:
-- 2800
-- 3700
+- 3000
+- 4800
 lr_gamma: 0.3
 weight_decay: 0.0001
 batch_size: 32
 epochs: 1000
 max_steps: null
-max_minutes: 75
+max_minutes: 60
 seed: 0
 workers: 1
 device: auto
