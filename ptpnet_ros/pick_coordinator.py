@@ -200,8 +200,13 @@ class PickCoordinator(Node):
         response.message = self._answer_text(report)
         level = ms.OK if response.success else ms.WARN
         self.report_pub.publish(ms.make_status(NODE_NAME, level, response.message, report))
-        log = self.get_logger().info if response.success else self.get_logger().warning
-        log(f"/pick_shoe: {response.message}")
+        # One call site per severity: rclpy remembers each call site's severity and raises
+        # ValueError when one line logs at two (this took the node down at the first failed
+        # pick after a successful one).
+        if response.success:
+            self.get_logger().info(f"/pick_shoe: {response.message}")
+        else:
+            self.get_logger().warning(f"/pick_shoe: {response.message}")
         return response
 
     @staticmethod

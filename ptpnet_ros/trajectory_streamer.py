@@ -291,9 +291,13 @@ class TrajectoryStreamer(Node):
                       reason=reason, sent=self._index, stream_s=stream_s,
                       first_setpoint_latency_ms=active.get("first_setpoint_latency_ms", math.nan),
                       **figures)
-        log = self.get_logger().error if state == ms.ABORTED else self.get_logger().info
         detail = f": {reason}" if reason else ""
-        log(f"{text} ({self._index} setpoints in {stream_s:.2f} s){detail}")
+        line = f"{text} ({self._index} setpoints in {stream_s:.2f} s){detail}"
+        # One call site per severity (rclpy raises when one line logs at two).
+        if state == ms.ABORTED:
+            self.get_logger().error(line)
+        else:
+            self.get_logger().info(line)
 
     def _refuse(self, stamp: str, reason: str, **figures: float) -> None:
         """Report a refusal; ``figures``: the planning times spent before it (ik_ms, ...)."""
