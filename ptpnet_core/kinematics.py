@@ -533,9 +533,17 @@ class RobotModel:
         return out
 
     def fk_tool_points(self, Q: np.ndarray) -> np.ndarray:
-        """(K, P, 3) positions in base_link of the ``tool_points_E`` for joint rows Q (K, 6)."""
-        T = self.fk_batch(Q)
-        return np.einsum("kij,pj->kpi", T[:, :3, :3], self.tool_points_E) + T[:, None, :3, 3]
+        """(K, P, 3) positions in base_link of the ``tool_points_E`` for joint rows Q (K, 6)
+        (the hot path of the trajectory checks: only E's placement is updated per row)."""
+        Q = self._joint_rows(Q)
+        pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
+        R = np.empty((len(Q), 3, 3))
+        t = np.empty((len(Q), 3))
+        for k, q in enumerate(Q):
+            pin.forwardKinematics(model, data, q)
+            M = self._T_base_world * pin.updateFramePlacement(model, data, fid)
+            R[k], t[k] = M.rotation, M.translation
+        return np.einsum("kij,pj->kpi", R, self.tool_points_E) + t[:, None]
 
     def fk_positions(self, Q: np.ndarray) -> np.ndarray:
         """(K, 3) origins of E in base_link, metres, for joint rows Q (K, 6): the translation
