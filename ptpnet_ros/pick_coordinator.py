@@ -200,14 +200,17 @@ class PickCoordinator(Node):
         response.message = self._answer_text(report)
         level = ms.OK if response.success else ms.WARN
         self.report_pub.publish(ms.make_status(NODE_NAME, level, response.message, report))
+        self._log_answer(response.success, response.message)
+        return response
+
+    def _log_answer(self, success: bool, message: str) -> None:
         # One call site per severity: rclpy remembers each call site's severity and raises
         # ValueError when one line logs at two (this took the node down at the first failed
         # pick after a successful one).
-        if response.success:
-            self.get_logger().info(f"/pick_shoe: {response.message}")
+        if success:
+            self.get_logger().info(f"/pick_shoe: {message}")
         else:
-            self.get_logger().warning(f"/pick_shoe: {response.message}")
-        return response
+            self.get_logger().warning(f"/pick_shoe: {message}")
 
     @staticmethod
     def _answer_text(report: dict) -> str:

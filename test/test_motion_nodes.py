@@ -383,6 +383,14 @@ def test_coordinator_refuses_a_second_call_at_once_and_fails_clearly_without_tra
     assert report["outcome"] == "no_trajectory" and report["success"] == "false"
 
 
+def test_coordinator_logs_a_failed_answer_after_a_successful_one(graph):
+    # rclpy raises ValueError when one call site logs at two severities; the coordinator once
+    # logged its answers through one such site and died at its first failure after a success.
+    coordinator, _ = coordinator_client(graph)
+    for success in (True, False, True):
+        coordinator._log_answer(success, f"test answer, success {success}")
+
+
 def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
     _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
     probe = graph.probe
