@@ -448,6 +448,10 @@ class RobotModel:
         try:
             ik = IKSettings(**ik_data)
             urdf = resolve_urdf(data["urdf"], path.parent)
+            if hook is None:
+                from ptpnet_core.hook import load_hook
+
+                hook = load_hook()
             T_flange_E = cls._hook_mount(hook)
             return cls(urdf, data["base_frame"], data["flange_frame"], tuple(names), T_flange_E,
                        bounds["position_lower"], bounds["position_upper"],
@@ -461,23 +465,15 @@ class RobotModel:
             raise _fail(path, str(exc)) from exc
 
     @staticmethod
-    def _tool_points(hook: object | None) -> np.ndarray | None:
+    def _tool_points(hook: object) -> np.ndarray | None:
         """E's origin, the finger tip and the shaft top of a hook (the L's ends: a turn of E
         that keeps its origin on the path swings them most); None for a bare mount."""
-        if hook is None:
-            from ptpnet_core.hook import load_hook
-
-            hook = load_hook()
         if isinstance(hook, np.ndarray) or not hasattr(hook, "finger_tip"):
             return None
         return np.array([np.zeros(3), hook.finger_tip(), hook.shaft_top()])
 
     @staticmethod
-    def _hook_mount(hook: object | None) -> np.ndarray:
-        if hook is None:
-            from ptpnet_core.hook import load_hook
-
-            hook = load_hook()
+    def _hook_mount(hook: object) -> np.ndarray:
         if isinstance(hook, np.ndarray):
             return hook
         mount = getattr(hook, "T_flange_E", None)
@@ -544,21 +540,6 @@ class RobotModel:
             M = self._T_base_world * pin.updateFramePlacement(model, data, fid)
             R[k], t[k] = M.rotation, M.translation
         return np.einsum("kij,pj->kpi", R, self.tool_points_E) + t[:, None]
-
-    def fk_positions(self, Q: np.ndarray) -> np.ndarray:
-        """(K, 3) origins of E in base_link, metres, for joint rows Q (K, 6): the translation
-        part of :meth:`fk_batch`, at a fraction of its cost (the hot path of the trajectory
-        checks).
-
-        :raises GeometryError: on a wrong shape or non-finite joints.
-        """
-        Q = self._joint_rows(Q)
-        pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
-        out = np.empty((len(Q), 3))
-        for k, q in enumerate(Q):
-            pin.forwardKinematics(model, data, q)
-            out[k] = pin.updateFramePlacement(model, data, fid).translation
-        return out @ self._T_base_world.rotation.T + self._T_base_world.translation
 
     def fk_flange(self, q: np.ndarray) -> np.ndarray:
         """T_base_tool0 (4, 4): the flange pose at joints ``q`` (6,) radians."""

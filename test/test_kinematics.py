@@ -68,7 +68,7 @@ def test_fk_matches_pinocchio_frame_placement(robot):
     rng = np.random.default_rng(1)
     Q = rng.uniform(robot.limits.lower, robot.limits.upper, size=(50, 6))
     batch = robot.fk_batch(Q)
-    positions = robot.fk_positions(Q)
+    positions = robot.fk_tool_points(Q)[:, 0]  # the fast path; tool point 0 is E's origin
     for q, T_batch, p in zip(Q, batch, positions, strict=True):
         pin.framesForwardKinematics(model, data, q)
         expected = (np.linalg.inv(data.oMf[base].homogeneous) @ data.oMf[tool0].homogeneous
@@ -179,7 +179,7 @@ def test_trajectory_ik_follows_the_planned_path_within_the_bound(robot):
     # The joint-space lines between dense points, sampled finely, stay within the bound.
     steps = np.linspace(0.0, 1.0, 21)
     for q0, q1 in zip(path.positions[:-1], path.positions[1:], strict=True):
-        for p in robot.fk_positions(q0 + steps[:, None] * (q1 - q0)):
+        for p in robot.fk_batch(q0 + steps[:, None] * (q1 - q0))[:, :3, 3]:
             assert _distance_to_planned_path(p, W) <= 0.005
         assert np.abs(q1 - q0).max() <= robot.ik.max_joint_step_rad
 
@@ -192,7 +192,7 @@ def test_trajectory_ik_densifies_where_the_joint_line_would_stray(robot):
     steps = np.linspace(0.0, 1.0, 21)
     for q0, q1 in zip(tight.positions[:-1], tight.positions[1:], strict=True):
         worst = max(_distance_to_planned_path(p, W)
-                    for p in robot.fk_positions(q0 + steps[:, None] * (q1 - q0)))
+                    for p in robot.fk_batch(q0 + steps[:, None] * (q1 - q0))[:, :3, 3])
         assert worst <= 0.001
 
 

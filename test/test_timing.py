@@ -92,7 +92,7 @@ def test_the_hook_passes_through_every_waypoint(robot, path, timed):
     # The exact trajectory, finely sampled, meets each waypoint's position.
     t = np.arange(timed.path_start_s, timed.duration_s, 1e-3)
     positions = np.array([timed.sample(float(x))[0] for x in t])
-    hook = robot.fk_positions(positions)
+    hook = robot.fk_batch(positions)[:, :3, 3]
     for W in path.waypoints_base:
         assert np.linalg.norm(hook - W[:3, 3], axis=1).min() < 0.001
 
