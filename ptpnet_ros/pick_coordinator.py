@@ -231,10 +231,11 @@ class PickCoordinator(Node):
                 cfg.trajectory_timeout_s, "no_trajectory",
                 f"no trajectory from /ptpnet/trajectory_robot within "
                 f"{cfg.trajectory_timeout_s:g} s: is the inference node running?")
+            arrival_ns, trajectory, camera = self._with_camera_copy(arrival_ns, trajectory)
             stamp_ns = stamp_to_ns(trajectory.header.stamp)
             stamp = ms.stamp_key(trajectory.header.stamp)
             report["stamp"] = stamp
-            self._stage_latencies(report, stamp_ns, arrival_ns)
+            self._stage_latencies(report, stamp_ns, arrival_ns, camera)
 
             if self.execute_pub.get_subscription_count() == 0:
                 raise _PickError("no_streamer", "nothing subscribes to "
@@ -292,24 +293,46 @@ class PickCoordinator(Node):
             raise _PickError(outcome, message)
         return found
 
-    def _stage_latencies(self, report: dict, stamp_ns: int, robot_arrival_ns: int) -> None:
-        """Image → trajectory (the camera-frame trajectory's arrival) and trajectory → robot
-        frame (from there to the robot-frame one), when the camera-frame one is heard.
+    def _with_camera_copy(self, arrival_ns: int, trajectory: PoseArray
+                          ) -> tuple[int, PoseArray, tuple[int, PoseArray] | None]:
+        """The robot-frame trajectory to execute and the camera-frame one it was made from,
+        ``(arrival_ns, trajectory, camera)``; ``camera`` is ``(arrival_ns, msg)`` or None.
 
-        The two come from different processes, so under load the camera-frame one may arrive
-        here a little after the robot-frame one made from it: it is waited for briefly, and
-        trajectory → robot frame is then this process's view, which can be slightly negative.
+        The two come from different processes, so under load the camera-frame copy may arrive
+        here a little after the robot-frame one: it is waited for, up to
+        ``CAMERA_COPY_WAIT_S``. A subscription that matched late misses the first copies
+        altogether; then the next robot-frame trajectory whose camera-frame copy was heard is
+        taken instead (the camera streams, so it is one frame later), so that the pick still
+        has its stage latencies. Without any, the first one is executed all the same.
         """
+        stamp_ns = stamp_to_ns(trajectory.header.stamp)
         camera = self._camera_trajectories.wait_for(
-            lambda m: stamp_to_ns(m.header.stamp) == stamp_ns, CAMERA_COPY_WAIT_S)
+            lambda m: stamp_to_ns(m.header.stamp) >= stamp_ns, CAMERA_COPY_WAIT_S)
+        if camera is None:
+            return arrival_ns, trajectory, None
+        camera_ns = stamp_to_ns(camera[1].header.stamp)
+        if camera_ns == stamp_ns:
+            return arrival_ns, trajectory, camera
+        later = self._robot_trajectories.wait_for(
+            lambda m: stamp_to_ns(m.header.stamp) == camera_ns, CAMERA_COPY_WAIT_S)
+        if later is None:
+            return arrival_ns, trajectory, None
+        return later[0], later[1], camera
+
+    @staticmethod
+    def _stage_latencies(report: dict, stamp_ns: int, robot_arrival_ns: int,
+                         camera: tuple[int, PoseArray] | None) -> None:
+        """Image → trajectory (the camera-frame trajectory's arrival) and trajectory → robot
+        frame (from there to the robot-frame one), when the camera-frame one was heard.
+        Trajectory → robot frame is this process's view of two other processes' messages, so
+        it can be slightly negative."""
+        report["image_to_robot_ms"] = (robot_arrival_ns - stamp_ns) / 1e6
         if camera is None:
             report["image_to_trajectory_ms"] = math.nan
             report["trajectory_to_robot_ms"] = math.nan
-            report["image_to_robot_ms"] = (robot_arrival_ns - stamp_ns) / 1e6
             return
         report["image_to_trajectory_ms"] = (camera[0] - stamp_ns) / 1e6
         report["trajectory_to_robot_ms"] = (robot_arrival_ns - camera[0]) / 1e6
-        report["image_to_robot_ms"] = (robot_arrival_ns - stamp_ns) / 1e6
 
 
 def _format_ms(value: float) -> str:

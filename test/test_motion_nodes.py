@@ -326,6 +326,30 @@ def test_sim_arm_follows_through_its_lag_and_drops_bad_setpoints(graph):
     assert np.allclose(error[1:], decay * error[:-1], atol=1e-12)
 
 
+def test_sim_arm_rides_out_a_pause_in_the_setpoints(graph):
+    """A loaded machine delays the streamer's setpoints by tenths of a second; the arm must not
+    take that for the end of the motion (judging half a pick and jumping home)."""
+    sim = arm(graph, judge=False)
+    states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
+                          lambda m: np.array(m.position))
+    pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
+                                       SETPOINT_QOS)
+    graph.wait_matched(pub)
+    states.wait_for(lambda q: True, "a joint state")
+    target = sim.home + np.array([0.1, -0.05, 0.02, 0.0, 0.03, -0.2])
+    pub.publish(Float64MultiArray(data=target.tolist()))
+    states.wait_for(lambda q: np.allclose(q, target), "the arm at the target")
+    arrived = len(states.items)
+    threading.Event().wait(0.4)
+    paused = np.array(states.items[arrived:])
+    assert len(paused) > 10 and np.allclose(paused, target), "a 0.4 s pause ended the motion"
+    # Once the setpoints have stopped for good, the motion ends and the arm goes home.
+    deadline = time.monotonic() + 5.0
+    while not np.allclose(states.items[-1], sim.home):
+        assert time.monotonic() < deadline, "the arm did not go home after the motion ended"
+        threading.Event().wait(0.01)
+
+
 def test_distance_to_polyline_against_dense_sampling():
     rng = np.random.default_rng(7)
     for _ in range(30):
@@ -427,6 +451,57 @@ def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
     assert stamp_to_ns(runs[0].header.stamp) > before_ns
     assert np.allclose([[p.position.x, p.position.y, p.position.z] for p in runs[0].poses],
                        W[:, :3, 3])
+
+
+def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph):
+    """A camera-frame subscription that matched late misses the copy of the first robot-frame
+    trajectory (a fresh cell under load did this): the pick takes the next trajectory heard on
+    both topics, so its stage latencies are measured, rather than reporting none."""
+    _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
+    probe = graph.probe
+    camera_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    status_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/execution_status",
+                                        qos.DIAGNOSTICS)
+    reports = graph.record(DiagnosticStatus, "/pick_coordinator/report", qos.DIAGNOSTICS,
+                           ms.status_values)
+    executed = Recorder()
+
+    def fake_streamer(msg: PoseArray) -> None:
+        executed(msg)
+        status_pub.publish(ms.make_status("fake_streamer", ms.WARN, "refused", {
+            "state": ms.REFUSED, "stamp": ms.stamp_key(msg.header.stamp),
+            "reason": "test: refused on purpose"}))
+
+    probe.create_subscription(PoseArray, "/ptpnet/execute_trajectory", fake_streamer,
+                              COMMAND_QOS)
+    graph.wait_matched(camera_pub)
+    graph.wait_matched(robot_pub)
+    W = pick_waypoints()
+    ticks = itertools.count()
+    camera_stamps: list[int] = []
+
+    def perceive() -> None:
+        stamp = now_stamp(probe)
+        # The first three robot-frame trajectories have no camera-frame copy heard.
+        if next(ticks) >= 3:
+            camera_stamps.append(stamp_to_ns(stamp))
+            camera_pub.publish(matrices_to_pose_array(W, "camera_color_optical_frame", stamp))
+        robot_pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+
+    future, done = call(client)
+    camera = probe.create_timer(0.05, perceive)
+    assert done.wait(WAIT_S)
+    camera.cancel()
+    assert future.result().message.startswith("refused: ")
+    report = reports.wait_for(lambda v: True, "a report")
+    for key in ("image_to_trajectory", "trajectory_to_robot", "image_to_robot"):
+        assert math.isfinite(float(report[f"{key}_ms"])), key
+    assert float(report["image_to_trajectory_ms"]) >= 0
+    runs = executed.items
+    assert len(runs) == 1
+    assert stamp_to_ns(runs[0].header.stamp) in camera_stamps
+    assert ms.stamp_key(runs[0].header.stamp) == report["stamp"]
 
 
 def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
