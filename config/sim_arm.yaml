@@ -4,7 +4,7 @@ sim_arm:
   ros__parameters:
     control_rate_hz: 125.0        # integration and /joint_states rate, Hz
     lag_time_constant_s: 0.0      # first-order lag of the joints behind the command, s (0: none)
-    motion_end_periods: 10        # control periods without a setpoint that end a motion
+    motion_end_periods: 125       # control periods without a setpoint that end a motion (1 s)
     settle_tolerance_rad: 0.0001  # a motion ends once the joints are this close to the command
     max_settle_s: 2.0             # longest wait for them to settle, s
     judge: true                   # judge every motion and publish /sim_arm/pick_result

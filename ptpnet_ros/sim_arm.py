@@ -18,7 +18,10 @@ Topics (all remappable):
 The arm follows each commanded position exactly, or through a first-order lag of time constant
 ``lag_time_constant_s``. A motion begins with the first setpoint after rest and ends when the
 streamer reports ``done``/``aborted`` or setpoints stop for ``motion_end_periods`` periods, once
-the arm has settled (or ``max_settle_s`` passed). The executed path (FK of the hook frame E at
+the arm has settled (or ``max_settle_s`` passed). The quiet limit is a fallback for a
+streamer that died; it is long (1 s at 125 Hz) because a loaded machine delays setpoints by
+tenths of a second, and ending the motion there would judge half a pick and send the arm home
+mid-trajectory (it did, at 80 ms, in a loaded test). The executed path (FK of the hook frame E at
 every control period) is then judged, and the arm is put back at home for the next pick.
 NaN or wrong-length setpoints are logged and dropped.
 """
@@ -71,8 +74,9 @@ class SimArmConfig:
     lag_time_constant_s: float = field(default=0.0, metadata={
         "description": "time constant of the first-order lag with which the joints follow "
                        "the commanded positions, seconds (0: exactly)", "range": (0.0, 1.0)})
-    motion_end_periods: int = field(default=10, metadata={
-        "description": "control periods without a setpoint after which a motion has ended",
+    motion_end_periods: int = field(default=125, metadata={
+        "description": "control periods without a setpoint after which a motion has ended "
+                       "(a fallback for a streamer that stopped without saying so)",
         "range": (1, 10000)})
     settle_tolerance_rad: float = field(default=1e-4, metadata={
         "description": "a motion ends once every joint is this close to its last command, "
