@@ -4,10 +4,18 @@ it (bad parameters, missing model file) into one fatal log line and exit status 
 
 Jazzy's ``rclpy.init()`` returns None, so this is the try/finally form of
 ros2/demos ``demo_nodes_py`` (jazzy branch), not rolling's ``with rclpy.init():``.
+
+Signals are handled here, not by rclpy. rclpy's own handler shuts the context down the moment
+SIGINT arrives, while a node's worker thread may be publishing on it: the inference node then
+died of SIGSEGV at shutdown about once in three cell runs. Here SIGINT and SIGTERM only raise
+``KeyboardInterrupt`` in the spinning thread; the node is destroyed (which stops its workers)
+and only then is the context shut down. The handlers are installed even when the process
+inherited SIGINT ignored, as one started in the background by a non-interactive shell does.
 """
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -18,8 +26,22 @@ from rclpy.executors import (
     SingleThreadedExecutor,
 )
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from ptpnet_core.errors import PtpnetError
+
+
+#: Longest wait inside the executor, so that Ctrl-C is acted on within it.
+SPIN_WAIT_S = 0.1
+
+
+def _raise_keyboard_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def _raise_keyboard_interrupt_on(*signals: signal.Signals) -> None:
+    for signum in signals:
+        signal.signal(signum, _raise_keyboard_interrupt)
 
 
 def run_node(make_node: Callable[[], Node], logger_name: str,
@@ -33,14 +55,17 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
         lets callbacks of different callback groups run at once (``MultiThreadedExecutor``).
     :returns: the process exit status: 0 after a clean shutdown, 1 if the node refused to start.
     """
-    rclpy.init(args=args)
+    _raise_keyboard_interrupt_on(signal.SIGINT, signal.SIGTERM)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     executor: Executor | None = None
     try:
         node = make_node()
         executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(threads)
         executor.add_node(node)
-        executor.spin()
+        # Bounded waits: a signal's Python handler runs only between them.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_WAIT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
@@ -52,6 +77,9 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
         rclpy.logging.get_logger(logger_name).fatal(f"cannot start: {exc}")
         return 1
     finally:
+        # A second Ctrl-C or a SIGTERM during the teardown ends the process at once.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_DFL)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:

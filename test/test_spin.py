@@ -1,0 +1,94 @@
+"""``run_node``, the ``main()`` of every node, in its own process as ``ros2 run`` starts one:
+on SIGINT or SIGTERM the node is destroyed (its worker threads stopped) while the context is
+still valid, and the process exits 0. rclpy's own SIGINT handler shut the context down under a
+publishing worker thread, and the inference node died of SIGSEGV at about one cell shutdown in
+three."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+# A node with a worker thread that publishes as fast as it can, as the inference node's does;
+# it prints what it saw when it is destroyed.
+NODE = textwrap.dedent("""
+    import sys, threading
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from ptpnet_ros.spin import run_node
+
+    class Busy(Node):
+        def __init__(self):
+            super().__init__("busy")
+            self.pub = self.create_publisher(String, "/ptpnet_test/busy", 10)
+            self.stop = threading.Event()
+            self.errors = []
+            self.sent = 0
+            self.worker = threading.Thread(target=self.work, daemon=True)
+            self.worker.start()
+            self.create_timer(0.05, lambda: print("spinning", flush=True))
+
+        def work(self):
+            while not self.stop.is_set():
+                try:
+                    self.pub.publish(String(data="x"))
+                    self.sent += 1
+                except Exception as exc:
+                    self.errors.append(f"{type(exc).__name__}: {exc}")
+                    return
+
+        def destroy_node(self):
+            ok = rclpy.ok()
+            self.stop.set()
+            self.worker.join(5.0)
+            print(f"destroyed context_ok={ok} sent={self.sent} errors={self.errors}",
+                  flush=True)
+            super().destroy_node()
+
+    sys.exit(run_node(Busy, "busy"))
+""")
+
+
+def start(tmp_path, ignore_sigint: bool = False) -> subprocess.Popen:
+    script = tmp_path / "busy_node.py"
+    script.write_text(NODE)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50), PYTHONUNBUFFERED="1")
+    # A process started in the background by a non-interactive shell inherits SIGINT ignored.
+    preexec = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, preexec_fn=preexec)
+    deadline = time.monotonic() + 60.0
+    while True:
+        line = proc.stdout.readline()
+        assert line, f"the node ended before spinning:\n{proc.stderr.read()}"
+        if line.startswith("spinning"):
+            return proc
+        assert time.monotonic() < deadline, "the node did not start spinning within 60 s"
+
+
+@pytest.mark.parametrize("signum, ignore_sigint", [(signal.SIGINT, False),
+                                                   (signal.SIGINT, True),
+                                                   (signal.SIGTERM, False)])
+def test_a_signal_destroys_the_node_before_the_context_goes(tmp_path, signum, ignore_sigint):
+    proc = start(tmp_path, ignore_sigint)
+    time.sleep(0.3)
+    proc.send_signal(signum)
+    try:
+        out, err = proc.communicate(timeout=20.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("the node did not stop within 20 s of the signal") from None
+    assert proc.returncode == 0, (proc.returncode, err)
+    destroyed = [line for line in out.splitlines() if line.startswith("destroyed")]
+    assert len(destroyed) == 1, out
+    assert "context_ok=True" in destroyed[0], destroyed[0]
+    assert "errors=[]" in destroyed[0], destroyed[0]
+    assert "sent=0" not in destroyed[0], destroyed[0]
+    assert "Traceback" not in err, err
