@@ -30,7 +30,6 @@ from rclpy.signals import SignalHandlerOptions
 
 from ptpnet_core.errors import PtpnetError
 
-
 #: Longest wait inside the executor, so that Ctrl-C is acted on within it.
 SPIN_WAIT_S = 0.1
 
