@@ -201,34 +201,45 @@ def _change_distances(v0: np.ndarray, v1: np.ndarray, accel: np.ndarray, jerk: n
     return 0.5 * (v0 + v1) * duration
 
 
+def _largest_scale(speed_sum: float, speed_change: float, length: float, accel: float,
+                   jerk: float) -> float:
+    """The largest s >= 0 with :func:`_speed_change_distance` of a speed change scaled by s
+    within ``length``: for boundary speeds s·v0, s·v1 the distance is ``0.5·s·S·T(s·dv)``,
+    S = v0 + v1 and dv = |v1 - v0|, where T(x) = 2·sqrt(x/j) below x = a²/j and x/a + a/j
+    above it. The first branch gives s = (L / (S·sqrt(dv/j)))^(2/3); where that lands above
+    a²/j, the second gives the positive root of the quadratic (S·dv/2a)·s² + (S·a/2j)·s = L.
+    Both are increasing in s and meet at a²/j, so this is the exact bound that bisection
+    approaches from below; inf where there is no speed change."""
+    S, dv, L, a, j = speed_sum, speed_change, length, accel, jerk
+    if S <= 0.0 or dv <= 0.0:
+        return math.inf
+    s_triangular = (L / (S * math.sqrt(dv / j))) ** (2.0 / 3.0)
+    if s_triangular * dv < a * a / j:
+        return s_triangular
+    qa, qb = S * dv / (2.0 * a), S * a / (2.0 * j)
+    return 2.0 * L / (qb + math.sqrt(qb * qb + 4.0 * qa * L))
+
+
 def _feasible_scale(v0: np.ndarray, v1: np.ndarray, d: np.ndarray, accel: np.ndarray,
                     jerk: np.ndarray) -> float:
     """Largest s in [0, 1] such that with boundary velocities s·v0, s·v1 every joint can make
     its speed change within its travel ``d`` without reversing, and a joint whose boundary
-    velocity points against its travel stops within ``OVERSHOOT_RAD``."""
-    along0, along1 = v0 * d >= 0, v1 * d >= 0
-    a0 = np.where(along0, np.abs(v0), 0.0)
-    a1 = np.where(along1, np.abs(v1), 0.0)
-    b0 = np.where(along0, 0.0, np.abs(v0))
-    b1 = np.where(along1, 0.0, np.abs(v1))
-    travel = np.abs(d) + 1e-12
-    zero = np.zeros_like(v0)
-
-    def feasible(s: float) -> bool:
-        return bool((_change_distances(s * a0, s * a1, accel, jerk) <= travel).all()
-                    and (_change_distances(s * b0, zero, accel, jerk) <= OVERSHOOT_RAD).all()
-                    and (_change_distances(s * b1, zero, accel, jerk) <= OVERSHOOT_RAD).all())
-
-    if feasible(1.0):
-        return 1.0
-    low, high = 0.0, 1.0
-    for _ in range(20):
-        mid = 0.5 * (low + high)
-        if feasible(mid):
-            low = mid
-        else:
-            high = mid
-    return low
+    velocity points against its travel stops within ``OVERSHOOT_RAD``. In closed form
+    (:func:`_largest_scale`), less a relative 1e-9 so that the bound holds after rounding;
+    on Python floats, as numpy's per-call overhead on six joints is most of the cost of
+    timing a trajectory, where this runs for every segment."""
+    scale = 1.0
+    for u0, u1, dk, a, j in zip(v0.tolist(), v1.tolist(), d.tolist(), accel.tolist(),
+                                jerk.tolist(), strict=True):
+        # Each boundary speed either goes along the travel or against it (and must stop).
+        along_start, against_start = (abs(u0), 0.0) if u0 * dk >= 0.0 else (0.0, abs(u0))
+        along_end, against_end = (abs(u1), 0.0) if u1 * dk >= 0.0 else (0.0, abs(u1))
+        scale = min(scale,
+                    _largest_scale(along_start + along_end, abs(along_end - along_start),
+                                   abs(dk) + 1e-12, a, j),
+                    _largest_scale(against_start, against_start, OVERSHOOT_RAD, a, j),
+                    _largest_scale(against_end, against_end, OVERSHOOT_RAD, a, j))
+    return 1.0 if scale >= 1.0 else scale * (1.0 - 1e-9)
 
 
 class _SegmentPlanner:
@@ -302,12 +313,15 @@ def _path_deviation(joint_path: JointPath, positions: np.ndarray, path_segment: 
     a, b = v[:-1], v[1:]                                                   # (N-1, P, 3)
     label = np.asarray(joint_path.segment)[1:]  # each chord belongs to its end's segment
     d = b - a
-    dd = np.einsum("npi,npi->np", d, d)
-    s = np.einsum("knpi,npi->knp", p[:, None] - a[None], d) / np.where(dd > 0, dd, 1.0)
-    s = np.clip(np.where(dd > 0, s, 0.0), 0.0, 1.0)
-    dist = np.linalg.norm(p[:, None] - (a[None] + s[..., None] * d[None]), axis=3)  # (K,N-1,P)
+    dd = (d * d).sum(axis=2)                                               # (N-1, P)
+    inv_dd = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0)
+    # Per coordinate, so that every temporary is (K, N-1, P) rather than (K, N-1, P, 3).
+    rel = [p[:, None, :, i] - a[None, :, :, i] for i in range(3)]
+    s = sum(rel[i] * d[None, :, :, i] for i in range(3)) * inv_dd
+    np.clip(s, 0.0, 1.0, out=s)
+    dist2 = sum((rel[i] - s * d[None, :, :, i]) ** 2 for i in range(3))   # (K, N-1, P)
     near = np.abs(label[None, :] - path_segment[:, None]) <= 1
-    return np.where(near[..., None], dist, np.inf).min(axis=1).max(axis=1)
+    return np.sqrt(np.where(near[..., None], dist2, np.inf).min(axis=1).max(axis=1))
 
 
 def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz: float = 125.0,

@@ -262,7 +262,8 @@ def test_streamer_streams_every_setpoint_once_with_a_jtc_trajectory(graph, robot
     assert np.array_equal(streamed, positions)
     assert np.allclose(streamed[0], sim.home, atol=1e-12)
     assert int(done["sent"]) == int(accepted["setpoints"]) == len(positions)
-    assert float(accepted["duration_s"]) == pytest.approx(reference.duration_s)
+    # Status values carry 6 significant digits.
+    assert float(accepted["duration_s"]) == pytest.approx(reference.duration_s, rel=1e-5)
     assert float(accepted["max_deviation_m"]) <= 0.005
     assert float(done["first_setpoint_latency_ms"]) > 0
     for key in ("ik_ms", "timing_ms"):

@@ -14,7 +14,9 @@ from ptpnet_core.benchmarks.motion import pick_waypoints
 from ptpnet_core.kinematics import RobotModel
 from ptpnet_core.se3 import make_transform, rot_z
 from ptpnet_core.timing import (
+    OVERSHOOT_RAD,
     TimingError,
+    _change_distances,
     _feasible_scale,
     _SegmentPlanner,
     pass_through_velocities,
@@ -172,6 +174,37 @@ def test_pass_through_velocities_properties(robot):
         for k in range(len(D)):
             assert _feasible_scale(V[k], V[k + 1], D[k], 0.8 * limits.acceleration,
                                    0.8 * limits.jerk) > 0.999
+
+
+def test_feasible_scale_is_the_exact_bound_of_the_change_distances(robot):
+    """The closed-form scale against the distance function itself: every joint's speed
+    change fits at it, and just above it (when it is below 1) some joint's does not."""
+    accel, jerk = 0.8 * robot.limits.acceleration, 0.8 * robot.limits.jerk
+    rng = np.random.default_rng(11)
+
+    def fits(s, v0, v1, d):
+        along0, along1 = v0 * d >= 0, v1 * d >= 0
+        a0, a1 = np.where(along0, np.abs(v0), 0.0), np.where(along1, np.abs(v1), 0.0)
+        b0, b1 = np.where(along0, 0.0, np.abs(v0)), np.where(along1, 0.0, np.abs(v1))
+        zero = np.zeros_like(v0)
+        return bool((_change_distances(s * a0, s * a1, accel, jerk) <= np.abs(d) + 1e-12).all()
+                    and (_change_distances(s * b0, zero, accel, jerk) <= OVERSHOOT_RAD).all()
+                    and (_change_distances(s * b1, zero, accel, jerk) <= OVERSHOOT_RAD).all())
+
+    below_one = 0
+    for _ in range(300):
+        # Speeds from slow to the limits, travels from a fraction of a milliradian to 0.3 rad,
+        # some joints against their travel.
+        v0 = rng.uniform(-0.2, 1.0, 6) * robot.limits.velocity * rng.uniform(0.01, 1.0)
+        v1 = rng.uniform(-0.2, 1.0, 6) * robot.limits.velocity * rng.uniform(0.01, 1.0)
+        d = rng.uniform(0.0, 1.0, 6) * 10.0 ** rng.uniform(-4, -0.5)
+        s = _feasible_scale(v0, v1, d, accel, jerk)
+        assert 0.0 <= s <= 1.0
+        assert fits(s, v0, v1, d), (v0, v1, d, s)
+        if s < 1.0:
+            below_one += 1
+            assert not fits(s * (1.0 + 1e-6), v0, v1, d), (v0, v1, d, s)
+    assert below_one > 100  # the draw exercises the bound, not only the easy case
 
 
 def test_a_straight_joint_line_is_timed_near_the_line(robot):
