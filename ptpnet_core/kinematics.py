@@ -18,6 +18,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import yaml
@@ -272,12 +273,15 @@ def _validate_pose(T: np.ndarray, what: str) -> np.ndarray:
     return T
 
 
-def _distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(K,) distances of points (K, 3) to the segment [a, b] (a point when a = b)."""
-    d = b - a
-    dd = float(d @ d)
-    s = np.zeros(len(p)) if dd == 0.0 else np.clip((p - a) @ d / dd, 0.0, 1.0)
-    return np.linalg.norm(p - (a + s[:, None] * d), axis=1)
+def _distance_to_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K, P) distances of points p (K, P, 3) to the segments [a, b] (P, 3) (a point where
+    a = b): each point column to its own segment."""
+    d = b - a                                                   # (P, 3)
+    dd = (d * d).sum(axis=1)
+    rel = p - a                                                 # (K, P, 3)
+    s = np.divide((rel * d).sum(axis=2), dd, out=np.zeros(p.shape[:2]), where=dd > 0)
+    np.clip(s, 0.0, 1.0, out=s)
+    return np.sqrt(((rel - s[..., None] * d) ** 2).sum(axis=2))
 
 
 class _SegmentInterpolator:
@@ -300,6 +304,63 @@ class _SegmentInterpolator:
         T[:3, :3] = self._R_a @ self._pin.exp3(s * self._w)
         T[:3, 3] = self._t_a + s * self._dt
         return T
+
+
+class _ChainFK:
+    """Forward kinematics of one frame for many joint rows at once, in numpy: the product of
+    each joint's fixed placement and its rotation about its axis, along the chain from the
+    root to the frame's joint. Only for chains of 1-DoF revolute joints about a placement
+    axis (pinocchio's ``JointModelRX``/``RY``/``RZ``, which a UR's URDF gives);
+    :meth:`build` returns None for any other model, which then keeps pinocchio's per-row loop.
+    It agrees with pinocchio to rounding (tested), at a fraction of the per-row cost, which
+    the trajectory checks pay for every setpoint."""
+
+    _AXES: ClassVar[dict[str, int]] = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+    #: Fewer rows than this are faster through pinocchio's loop (numpy's per-call overhead).
+    MIN_ROWS = 32
+
+    def __init__(self, placements: np.ndarray, axes: list[int], q_index: list[int],
+                 T_root_frame_tail: np.ndarray) -> None:
+        self._placements = placements            # (J, 4, 4) parent joint ← this joint, at q = 0
+        self._axes = axes
+        self._q_index = q_index
+        self._tail = T_root_frame_tail           # (4, 4): the frame in its joint
+
+    @classmethod
+    def build(cls, model, frame_id: int) -> _ChainFK | None:
+        chain = []
+        joint = model.frames[frame_id].parentJoint
+        while joint != 0:
+            chain.append(joint)
+            joint = model.parents[joint]
+        chain.reverse()
+        axes = [cls._AXES.get(model.joints[j].shortname()) for j in chain]
+        if not chain or any(a is None for a in axes) \
+                or any(model.joints[j].nq != 1 for j in chain):
+            return None
+        placements = np.array([model.jointPlacements[j].homogeneous for j in chain])
+        return cls(placements, axes, [model.joints[j].idx_q for j in chain],
+                   np.array(model.frames[frame_id].placement.homogeneous))
+
+    def __call__(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Root ← frame for joint rows Q (K, nq): rotations (K, 3, 3) and translations (K, 3).
+        Rotations are stacked (3K, 3) so that each fixed placement is one plain matrix
+        product."""
+        K = len(Q)
+        R = np.broadcast_to(np.eye(3), (K, 3, 3)).reshape(3 * K, 3).copy()
+        t = np.zeros((K, 3))
+        for placement, axis, index in zip(self._placements, self._axes, self._q_index,
+                                          strict=True):
+            t += (R @ placement[:3, 3]).reshape(K, 3)
+            R = R @ placement[:3, :3]
+            c, s = np.cos(Q[:, index]).repeat(3)[:, None], np.sin(Q[:, index]).repeat(3)[:, None]
+            # Right-multiplying by the rotation about one axis mixes the other two columns.
+            i, j = [(1, 2), (2, 0), (0, 1)][axis]
+            Ci, Cj = R[:, i:i + 1].copy(), R[:, j:j + 1].copy()
+            R[:, i:i + 1] = Ci * c + Cj * s
+            R[:, j:j + 1] = Cj * c - Ci * s
+        t += (R @ self._tail[:3, 3]).reshape(K, 3)
+        return (R @ self._tail[:3, :3]).reshape(K, 3, 3), t
 
 
 class RobotModel:
@@ -362,6 +423,7 @@ class RobotModel:
             flange.placement * pin.SE3(T_flange_E), pin.FrameType.OP_FRAME))
         self.flange_frame_id = model.getFrameId(flange_frame)
         self.data = model.createData()
+        self._chain_fk = _ChainFK.build(model, self.tool_frame_id)
 
         lower = np.array(model.lowerPositionLimit, dtype=np.float64)
         upper = np.array(model.upperPositionLimit, dtype=np.float64)
@@ -530,15 +592,22 @@ class RobotModel:
 
     def fk_tool_points(self, Q: np.ndarray) -> np.ndarray:
         """(K, P, 3) positions in base_link of the ``tool_points_E`` for joint rows Q (K, 6)
-        (the hot path of the trajectory checks: only E's placement is updated per row)."""
+        (the hot path of the trajectory checks: all rows at once by :class:`_ChainFK` where
+        the chain allows it, else pinocchio updating only E's placement per row)."""
         Q = self._joint_rows(Q)
-        pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
-        R = np.empty((len(Q), 3, 3))
-        t = np.empty((len(Q), 3))
-        for k, q in enumerate(Q):
-            pin.forwardKinematics(model, data, q)
-            M = self._T_base_world * pin.updateFramePlacement(model, data, fid)
-            R[k], t[k] = M.rotation, M.translation
+        if self._chain_fk is not None and len(Q) >= _ChainFK.MIN_ROWS:
+            R_root, t_root = self._chain_fk(Q)
+            base = self._T_base_world
+            R = base.rotation @ R_root
+            t = t_root @ base.rotation.T + base.translation
+        else:
+            pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
+            R = np.empty((len(Q), 3, 3))
+            t = np.empty((len(Q), 3))
+            for k, q in enumerate(Q):
+                pin.forwardKinematics(model, data, q)
+                M = self._T_base_world * pin.updateFramePlacement(model, data, fid)
+                R[k], t[k] = M.rotation, M.translation
         return np.einsum("kij,pj->kpi", R, self.tool_points_E) + t[:, None]
 
     def fk_flange(self, q: np.ndarray) -> np.ndarray:
@@ -742,8 +811,7 @@ class RobotModel:
         p = self.fk_tool_points(Q)
         a = pts @ T_a[:3, :3].T + T_a[:3, 3]
         b = pts @ T_b[:3, :3].T + T_b[:3, 3]
-        return max(float(_distance_to_segment(p[:, k], a[k], b[k]).max())
-                   for k in range(len(pts)))
+        return float(_distance_to_segments(p, a, b).max())
 
     def _solve_first(self, T: np.ndarray, q_start: np.ndarray) -> IKResult:
         """IK of the first waypoint from the start state, then, if that fails short of being out

@@ -77,6 +77,15 @@ def test_fk_matches_pinocchio_frame_placement(robot):
         np.testing.assert_allclose(T_batch, expected, atol=1e-12)
         np.testing.assert_allclose(p, expected[:3, 3], atol=1e-12)
         np.testing.assert_allclose(robot.fk_flange(q), data.oMf[tool0].homogeneous, atol=1e-12)
+    # The UR5's chain of RY/RZ joints takes the vectorised chain (for as many rows as these);
+    # pinocchio's per-row loop, kept for other chains and few rows, gives the same points.
+    assert robot._chain_fk is not None and len(Q) >= robot._chain_fk.MIN_ROWS
+    vectorised = robot.fk_tool_points(Q)
+    chain, robot._chain_fk = robot._chain_fk, None
+    try:
+        np.testing.assert_allclose(robot.fk_tool_points(Q), vectorised, atol=1e-12)
+    finally:
+        robot._chain_fk = chain
 
 
 def test_hook_mount_from_hook_yaml_and_from_an_array(robot, offset_robot):
