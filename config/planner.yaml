@@ -36,6 +36,9 @@ narrow_clearance_margin_m: 0.002
 # the margin. A shoe no plan reaches with it is planned at the margin alone. Off here (the
 # paper's expert and Experiment 1); config/dataset_clear.yaml turns it on for training data.
 approach_clearance_m: 0.0
+# Smaller clearances to try, largest first, for a shoe no plan reaches with approach_clearance_m
+# (before the margin alone).
+approach_clearance_fallbacks_m: []
 approach_zone_radius_m: 0.05
 penetration_tolerance_m: 0.001
 # Budgets of one plan.

@@ -33,7 +33,9 @@ above the margin, poses whose catch point is farther than ``approach_zone_radius
 goal's need that much clearance instead (``rrt.ZonedEdgeChecker``): shortcut smoothing pulls a
 path taut against whatever it passes, so without it the approach skims the heel's rim at the
 margin, and a network imitating it, a few millimetres off, scrapes the rim. A shoe that no plan
-reaches with the larger clearance is planned at the margin alone (its reason says so).
+reaches with the larger clearance is planned with each of ``approach_clearance_fallbacks_m`` in
+turn (a decreasing ladder, e.g. 15 then 10 mm), then at the margin alone; its reason says which
+clearances no plan kept.
 
 Waypoints: how the paper's "one lift waypoint 20 cm above the goal" and "9 evenly spaced
 waypoints from the smoothed trajectory" are read here. The executed trajectory is the piecewise
@@ -125,6 +127,7 @@ class ExpertConfig:
     clearance_margin_m: float = 0.004
     narrow_clearance_margin_m: float = 0.002
     approach_clearance_m: float = 0.0
+    approach_clearance_fallbacks_m: tuple[float, ...] = ()
     approach_zone_radius_m: float = 0.05
     penetration_tolerance_m: float = 0.001
     max_iterations: int = 20000
@@ -169,6 +172,18 @@ class ExpertConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"planner.{name} must be a number >= 0, got {value!r}")
+        fallbacks = self.approach_clearance_fallbacks_m
+        if isinstance(fallbacks, (int, float)) or not hasattr(fallbacks, "__len__"):
+            fallbacks = (fallbacks,)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                   and 0 <= v < self.approach_clearance_m for v in fallbacks) \
+                or list(fallbacks) != sorted(fallbacks, reverse=True):
+            raise ConfigError(f"planner.approach_clearance_fallbacks_m must be a decreasing list "
+                              f"of numbers >= 0 below approach_clearance_m "
+                              f"({self.approach_clearance_m!r}), got "
+                              f"{self.approach_clearance_fallbacks_m!r}")
+        object.__setattr__(self, "approach_clearance_fallbacks_m",
+                           tuple(float(v) for v in fallbacks))
         if not (isinstance(self.approach_zone_radius_m, (int, float))
                 and math.isfinite(self.approach_zone_radius_m)
                 and self.approach_zone_radius_m > 0):
@@ -627,17 +642,19 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
                 break
     if attempt.status != ExpertStatus.SUCCESS and zoned:
         # No approach keeps the larger clearance (a tight or tall collar): plan this shoe with
-        # the margin alone, and say so.
-        plain = plan_expert(shoe, dataclasses.replace(config, approach_clearance_m=0.0), seed,
-                            checker)
+        # the next smaller one of the fallbacks, or with the margin alone, and say so.
+        smaller = config.approach_clearance_fallbacks_m
+        retry = dataclasses.replace(config, approach_clearance_m=smaller[0] if smaller else 0.0,
+                                    approach_clearance_fallbacks_m=smaller[1:])
+        replanned = plan_expert(shoe, retry, seed, checker)
         why = "; ".join(failures) or f"{attempt.status}: {attempt.reason}"
         return dataclasses.replace(
-            plain, reason=f"{plain.reason}; planned without the approach clearance of "
-                          f"{config.approach_clearance_m * 1000:g} mm, which no plan kept "
-                          f"({why})",
-            plan_time_s=plain.plan_time_s + time.perf_counter() - t0,
-            collision_checks=plain.collision_checks + edges.checks,
-            iterations=plain.iterations + iterations)
+            replanned, reason=f"{replanned.reason}; planned without the approach clearance of "
+                              f"{config.approach_clearance_m * 1000:g} mm, which no plan kept "
+                              f"({why})",
+            plan_time_s=replanned.plan_time_s + time.perf_counter() - t0,
+            collision_checks=replanned.collision_checks + edges.checks,
+            iterations=replanned.iterations + iterations)
     goal_S, goal_text = goals[attempt.goal]
     reason = attempt.reason
     if attempt.status == ExpertStatus.SUCCESS:

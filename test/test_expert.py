@@ -287,3 +287,28 @@ def test_a_shoe_no_plan_reaches_with_the_approach_clearance_is_planned_without_i
     plain = expert.plan_expert(shoe, dataclasses.replace(impossible, approach_clearance_m=0.0), 0,
                                checker)
     np.testing.assert_array_equal(plan.waypoints_S, plain.waypoints_S)
+
+
+def test_the_clearance_ladder_plans_with_the_largest_clearance_a_plan_keeps(
+        config, shoes_and_checkers):
+    shoe, checker = shoes_and_checkers("pump_000")
+    ladder = dataclasses.replace(config, approach_clearance_m=0.30,
+                                 approach_clearance_fallbacks_m=(0.20, 0.010), time_limit_s=2.0)
+    plan = expert.plan_expert(shoe, ladder, 0, checker)
+    assert plan.success, plan.reason
+    assert "planned without the approach clearance of 300 mm" in plan.reason
+    assert "planned without the approach clearance of 200 mm" in plan.reason
+    assert "planned without the approach clearance of 10 mm" not in plan.reason
+    # The 10 mm rung's plan, which differs from the plan at the margin alone.
+    ten = expert.plan_expert(shoe, dataclasses.replace(config, approach_clearance_m=0.010), 0,
+                             checker)
+    np.testing.assert_array_equal(plan.waypoints_S, ten.waypoints_S)
+    plain = expert.plan_expert(shoe, config, 0, checker)
+    assert not np.array_equal(plan.waypoints_S, plain.waypoints_S)
+
+
+@pytest.mark.parametrize("fallbacks", [(0.005, 0.010), (0.015,), (-0.001,), (math.nan,)])
+def test_a_clearance_ladder_must_decrease_below_the_clearance(fallbacks):
+    with pytest.raises(ConfigError, match="approach_clearance_fallbacks_m"):
+        expert.ExpertConfig(approach_clearance_m=0.015, approach_clearance_fallbacks_m=fallbacks)
+
