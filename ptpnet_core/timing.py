@@ -294,34 +294,129 @@ def _sample(segments: list, rate_hz: float):
     return times, P, V, A, starts, total, seg_of
 
 
-def _path_deviation(joint_path: JointPath, positions: np.ndarray, path_segment: np.ndarray
-                    ) -> np.ndarray:
-    """(K,) largest distance of a tool point (``robot.tool_points_E``: E's origin and, with a
-    hook, its finger tip and shaft top) at joint rows (K, 6) from that point's planned path,
-    near the planned segment each row is timed on (that segment and its two neighbours, so a
-    corner rounded across a waypoint counts against the segment it cuts into, while a far-off
-    part of the path that happens to pass close does not). A point's planned path is the
-    polyline through it at the IK's dense path poses (``poses_base``), which lie on the planned
-    path; for E's origin that is the waypoints' straight segments themselves."""
-    robot = joint_path.robot
-    points = robot.tool_points_E
+#: Largest distance between a tool point's planned path and the polyline that stands for it
+#: in the deviation check, metres.
+REFERENCE_SAG_M = 5e-5
+
+
+@dataclass(frozen=True, eq=False)
+class _Reference:
+    """The planned paths of the tool points as polylines, for :func:`_path_deviation`.
+
+    ``coarse`` (N, P, 3): the tool points at the IK's dense path poses (``poses_base``, which
+    lie on the planned path), ``coarse_label`` (N,) their planned segments, ``sag`` (N-1,) how
+    far each coarse chord may lie from the planned path of any tool point; ``fine`` (M, P, 3)
+    and ``fine_label`` (M,): the same with turning steps cut so that no chord lies farther
+    than ``REFERENCE_SAG_M`` from it."""
+
+    coarse: np.ndarray
+    coarse_label: np.ndarray
+    sag: np.ndarray
+    fine: np.ndarray
+    fine_label: np.ndarray
+
+
+def _reference_paths(joint_path: JointPath) -> _Reference:
+    """The planned paths of the tool points (``robot.tool_points_E``: E's origin and, with a
+    hook, its finger tip and shaft top), see :class:`_Reference`. Between two dense poses the
+    plan moves as it does between its waypoints (translation linear, rotation at a constant
+    rate about one axis, which is slerp): a point at radius r from E's origin turning by θ
+    leaves the chord by at most r·θ²/8, and the fine polyline cuts such a step into n pieces,
+    at poses of the planned motion itself, so that this stays within ``REFERENCE_SAG_M``. For
+    E's origin the chords are the waypoints' straight segments themselves."""
     poses = joint_path.poses_base
-    p = robot.fk_tool_points(positions)                                    # (K, P, 3)
+    labels = np.asarray(joint_path.segment)
+    points = joint_path.robot.tool_points_E
+    radius = float(np.linalg.norm(points, axis=1).max())
     v = np.einsum("nij,pj->npi", poses[:, :3, :3], points) + poses[:, None, :3, 3]  # (N, P, 3)
     if len(poses) == 1:
-        return np.linalg.norm(p - v[0][None], axis=2).max(axis=1)
-    a, b = v[:-1], v[1:]                                                   # (N-1, P, 3)
-    label = np.asarray(joint_path.segment)[1:]  # each chord belongs to its end's segment
-    d = b - a
-    dd = (d * d).sum(axis=2)                                               # (N-1, P)
-    inv_dd = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0)
-    # Per coordinate, so that every temporary is (K, N-1, P) rather than (K, N-1, P, 3).
-    rel = [p[:, None, :, i] - a[None, :, :, i] for i in range(3)]
-    s = sum(rel[i] * d[None, :, :, i] for i in range(3)) * inv_dd
-    np.clip(s, 0.0, 1.0, out=s)
-    dist2 = sum((rel[i] - s * d[None, :, :, i]) ** 2 for i in range(3))   # (K, N-1, P)
-    near = np.abs(label[None, :] - path_segment[:, None]) <= 1
-    return np.sqrt(np.where(near[..., None], dist2, np.inf).min(axis=1).max(axis=1))
+        return _Reference(v, labels, np.zeros(0), v, labels)
+    R_a, t_a = poses[:-1, :3, :3], poses[:-1, :3, 3]
+    R_rel = np.einsum("nji,njk->nik", R_a, poses[1:, :3, :3])              # (N-1, 3, 3)
+    cos = np.clip((np.trace(R_rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    sag = radius * angle * angle / 8.0
+    pieces = np.maximum(1, np.ceil(np.sqrt(sag / REFERENCE_SAG_M))).astype(np.int64)
+    # Every fine vertex after the first: chord i's j-th of n_i pieces, j = 1..n_i.
+    pair = np.repeat(np.arange(len(pieces)), pieces)
+    j = np.arange(len(pair)) - np.repeat(np.cumsum(pieces) - pieces, pieces) + 1
+    frac = j / pieces[pair]
+    # Rodrigues about each chord's relative rotation axis (in E), angle frac·θ.
+    skew = R_rel - R_rel.transpose(0, 2, 1)
+    sin = np.sin(angle)
+    axis = np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], axis=1) / np.where(
+        sin > 1e-12, 2.0 * sin, 1.0)[:, None]                              # (N-1, 3)
+    u, turn = axis[pair][:, None, :], (frac * angle[pair])[:, None, None]  # (F, 1, 3), (F, 1, 1)
+    c, sn = np.cos(turn), np.sin(turn)
+    turned = (points[None] * c + np.cross(u, points[None]) * sn
+              + (points[None] * u).sum(axis=2, keepdims=True) * u * (1.0 - c))  # (F, P, 3)
+    t = t_a[pair] + frac[:, None] * (poses[1:, :3, 3] - t_a)[pair]
+    fine = np.einsum("fij,fpj->fpi", R_a[pair], turned) + t[:, None, :]
+    ends = j == pieces[pair]
+    fine[ends] = v[1:]  # the dense poses themselves, exactly
+    return _Reference(v, labels, sag, np.concatenate([v[:1], fine]),
+                      np.concatenate([labels[:1], labels[1:][pair]]))
+
+
+def _polyline_distances(p: np.ndarray, path_segment: np.ndarray, vertices: np.ndarray,
+                        vertex_label: np.ndarray) -> np.ndarray:
+    """(K,) the largest over tool points of the distance of each point p (K, P, 3) to the
+    chords of its polyline (``vertices`` (M, P, 3)) near its row's planned segment (that one
+    and its two neighbours; a chord belongs to its end vertex's segment)."""
+    if len(vertices) == 1:
+        return np.linalg.norm(p - vertices[0][None], axis=2).max(axis=1)
+    a_all, d_all = vertices[:-1], vertices[1:] - vertices[:-1]             # (M-1, P, 3)
+    label = vertex_label[1:]
+    out = np.empty(len(p))
+    for segment in np.unique(path_segment).tolist():
+        rows = np.flatnonzero(path_segment == segment)
+        chords = np.flatnonzero(np.abs(label - segment) <= 1)
+        a, d = a_all[chords], d_all[chords]                                # (C, P, 3)
+        dd = (d * d).sum(axis=2)
+        inv_dd = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0)
+        q = p[rows]
+        # Per coordinate, so that every temporary is (R, C, P) rather than (R, C, P, 3).
+        rel = [q[:, None, :, i] - a[None, :, :, i] for i in range(3)]
+        s = sum(rel[i] * d[None, :, :, i] for i in range(3)) * inv_dd
+        np.clip(s, 0.0, 1.0, out=s)
+        dist2 = sum((rel[i] - s * d[None, :, :, i]) ** 2 for i in range(3))  # (R, C, P)
+        out[rows] = np.sqrt(dist2.min(axis=1).max(axis=1))
+    return out
+
+
+def _path_deviation(joint_path: JointPath, positions: np.ndarray, path_segment: np.ndarray,
+                    reference: _Reference | None = None, bound_m: float | None = None
+                    ) -> np.ndarray:
+    """(K,) largest distance of a tool point at joint rows (K, 6) from that point's planned
+    path (:func:`_reference_paths`), near the planned segment each row is timed on (that
+    segment and its two neighbours, so a corner rounded across a waypoint counts against the
+    segment it cuts into, while a far-off part of the path that happens to pass close does
+    not).
+
+    Measured on the fine polyline (within ``REFERENCE_SAG_M`` of the plan) wherever it can
+    matter: the coarse chords give each row's distance to within their sag, and a row whose
+    upper bound (coarse distance plus sag) stays below both ``bound_m`` and the largest lower
+    bound of any row can neither be the largest nor break the bound; it gets that upper
+    bound. This keeps the figure exact at a fraction of the cost of the fine polyline for
+    every row."""
+    ref = _reference_paths(joint_path) if reference is None else reference
+    p = joint_path.robot.fk_tool_points(positions)                         # (K, P, 3)
+    path_segment = np.asarray(path_segment)
+    coarse = _polyline_distances(p, path_segment, ref.coarse, ref.coarse_label)
+    if len(ref.fine) == len(ref.coarse):
+        return coarse
+    sag_of_segment = {segment: float(ref.sag[np.abs(ref.coarse_label[1:] - segment) <= 1]
+                                      .max(initial=0.0))
+                      for segment in np.unique(path_segment).tolist()}
+    sag = np.array([sag_of_segment[k] for k in path_segment.tolist()])
+    floor = float((coarse - sag).max())
+    if bound_m is not None:
+        floor = min(floor, bound_m)
+    out = coarse + sag
+    rows = np.flatnonzero(out > floor)
+    if len(rows):
+        out[rows] = _polyline_distances(p[rows], path_segment[rows], ref.fine, ref.fine_label)
+    return out
 
 
 def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz: float = 125.0,
@@ -371,12 +466,14 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
     segments = [plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
                 for k in range(len(all_points) - 1)]
     halvings = np.zeros(len(all_points), dtype=np.int64)
+    reference = _reference_paths(joint_path)
 
     def worst_of(P: np.ndarray, seg_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-sample deviations on the path and the worst of each timed segment (inf where a
         sample leaves the position limits); samples of the transfer move do not count."""
         on_path = seg_of >= first
-        deviation = _path_deviation(joint_path, P[on_path], timed_on[seg_of[on_path]])
+        deviation = _path_deviation(joint_path, P[on_path], timed_on[seg_of[on_path]],
+                                    reference, joint_path.max_dev_m)
         outside = ((P[on_path] < limits.lower - slack) | (P[on_path] > limits.upper + slack)
                    ).any(axis=1)
         worst = np.zeros(len(segments))

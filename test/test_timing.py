@@ -150,6 +150,38 @@ def test_picks_across_the_workspace_stay_within_limits_and_bound(robot):
         _check_trajectory(robot, path, time_joint_path(path, robot.limits, RATE))
 
 
+def test_the_deviation_figure_is_that_of_the_whole_hook_from_the_plan(robot):
+    """The streamer's figure against an independent one: every tool point's executed path
+    against its planned path re-sampled at 0.2 mm by ``se3.interpolate_poses``. The figure
+    never under-reports (its polyline lies within REFERENCE_SAG_M of the plan) and is not
+    loose either."""
+    from ptpnet_core import se3
+    from ptpnet_core.timing import REFERENCE_SAG_M
+
+    rng = np.random.default_rng(12)
+    points = robot.tool_points_E
+    assert len(points) == 3  # E's origin, the finger tip, the shaft top
+    for _ in range(4):
+        x, y, yaw = rng.uniform(0.4, 0.6), rng.uniform(-0.2, 0.2), rng.uniform(-2.0, 2.0)
+        W = make_transform(rot_z(yaw), [x, y, 0.0]) @ pick_waypoints((0.0, 0.0, 0.0))
+        timed = time_joint_path(robot.solve_trajectory_ik(W, robot.home), robot.limits, RATE)
+        executed = robot.fk_tool_points(timed.positions[timed.times >= timed.path_start_s])
+        s = np.linspace(0.0, 1.0, 1001)
+        plan = np.concatenate([se3.interpolate_poses(a, b, s) for a, b in zip(W[:-1], W[1:],
+                                                                             strict=True)])
+        planned = np.einsum("mij,pj->mpi", plan[:, :3, :3], points) + plan[:, None, :3, 3]
+        truth = 0.0
+        for k in range(len(points)):
+            a, d = planned[:-1, k], np.diff(planned[:, k], axis=0)
+            rel = executed[:, k, None] - a[None]
+            u = np.clip((rel * d).sum(axis=2) / np.maximum((d * d).sum(axis=1), 1e-30), 0, 1)
+            truth = max(truth, float(np.linalg.norm(rel - u[..., None] * d, axis=2)
+                                     .min(axis=1).max()))
+        assert timed.max_deviation_m >= truth - REFERENCE_SAG_M - 1e-6
+        assert timed.max_deviation_m <= truth + 0.5e-3
+        assert timed.max_deviation_m <= 0.005
+
+
 def test_pass_through_velocities_properties(robot):
     limits = robot.limits
     rng = np.random.default_rng(8)
@@ -224,7 +256,8 @@ def test_a_straight_joint_line_is_timed_near_the_line(robot):
     assert np.linalg.norm(offsets - along[:, None] * direction, axis=1).max() < 0.01
     assert (np.diff(along) >= -1e-9).all()
     assert along[-1] == pytest.approx(0.5)
-    single = replace(straight, positions=line[[0, -1]], segment=np.zeros(2, dtype=int))
+    single = replace(straight, positions=line[[0, -1]], poses_base=poses[[0, -1]],
+                     segment=np.zeros(2, dtype=int))
     rest = time_joint_path(single, robot.limits, RATE, from_q_start=False)
     offsets = rest.positions - robot.home
     along = offsets @ direction
