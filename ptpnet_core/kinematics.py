@@ -709,8 +709,9 @@ class RobotModel:
     def _result(self, status: IKStatus, q: np.ndarray, T: np.ndarray, iterations: int,
                 reason: str) -> IKResult:
         """Result with errors measured directly on the pose reached at ``q``."""
-        self._pin.framesForwardKinematics(self.model, self.data, q)
-        T_reached = (self._T_base_world * self.data.oMf[self.tool_frame_id]).homogeneous
+        self._pin.forwardKinematics(self.model, self.data, q)
+        T_reached = (self._T_base_world * self._pin.updateFramePlacement(
+            self.model, self.data, self.tool_frame_id)).homogeneous
         R_rel = T_reached[:3, :3].T @ T[:3, :3]
         angle = math.acos(max(-1.0, min(1.0, (np.trace(R_rel) - 1.0) / 2.0)))
         q = q.copy()

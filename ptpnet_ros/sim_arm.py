@@ -13,7 +13,8 @@ Topics (all remappable):
 * out ``/joint_states`` (``sensor_msgs/JointState`` at the control rate) and
   ``/sim_arm/pick_result`` (``diagnostic_msgs/DiagnosticStatus``, see
   :mod:`ptpnet_ros.motion_status`: ``outcome``, ``success``, ``message``,
-  ``max_deviation_m``, ``stamp``, ``judge_ms``, ``shoe``).
+  ``max_deviation_m`` (the largest distance of any tool point of the hook, E's origin, the
+  finger tip or the shaft top, from its planned path), ``stamp``, ``judge_ms``, ``shoe``).
 
 The arm follows each commanded position exactly, or through a first-order lag of time constant
 ``lag_time_constant_s``. A motion begins with the first setpoint after rest and ends when the
@@ -29,6 +30,7 @@ NaN or wrong-length setpoints are logged and dropped.
 from __future__ import annotations
 
 import collections
+import itertools
 import json
 import math
 import queue
@@ -123,6 +125,31 @@ class Motion:
     plan: np.ndarray | None
 
 
+#: Step of the planned path's re-sampling for the deviation figure, metres (of any tool point).
+PLAN_STEP_M = 0.001
+
+
+def planned_tool_paths(plan: np.ndarray, tool_points_E: np.ndarray,
+                       step_m: float = PLAN_STEP_M) -> np.ndarray:
+    """(M, P, 3) the paths in base_link of the tool points (P, 3) in E along the planned
+    waypoints ``plan`` (N, 4, 4) T_base_E, interpolated as the streamer executes them
+    (translation linear, rotation slerp: :func:`ptpnet_core.se3.interpolate_poses`) at steps of
+    at most ``step_m`` for every point, so that the polyline through them is the planned path
+    to a fraction of a micrometre."""
+    from ptpnet_core import se3
+
+    reach = float(np.linalg.norm(tool_points_E, axis=1).max())
+    poses = [plan[:1]]
+    for T_a, T_b in itertools.pairwise(plan):
+        R_rel = T_a[:3, :3].T @ T_b[:3, :3]
+        angle = math.acos(max(-1.0, min(1.0, (float(np.trace(R_rel)) - 1.0) / 2.0)))
+        travel = float(np.linalg.norm(T_b[:3, 3] - T_a[:3, 3])) + angle * reach
+        n = max(1, math.ceil(travel / step_m))
+        poses.append(se3.interpolate_poses(T_a, T_b, np.arange(1, n + 1) / n))
+    P = np.concatenate(poses)
+    return np.einsum("mij,pj->mpi", P[:, :3, :3], tool_points_E) + P[:, None, :3, 3]
+
+
 def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """(K,) distance of each of ``points`` (K, 3) to the polyline through ``vertices`` (N, 3),
     N ≥ 1 (a point for N = 1), in the points' unit."""
@@ -212,8 +239,12 @@ class _Judge:
         deviation = math.nan
         on_path = motion.setpoint_index >= motion.path_start_index
         if motion.plan is not None and on_path.any():
-            deviation = float(distance_to_polyline(path_W[on_path, :3, 3],
-                                                   motion.plan[:, :3, 3]).max())
+            # Every tool point (E's origin, the finger tip, the shaft top) against its own
+            # planned path: the streamer bounds them all.
+            executed = self._robot.fk_tool_points(motion.q[on_path])
+            planned = planned_tool_paths(motion.plan, self._robot.tool_points_E)
+            deviation = max(float(distance_to_polyline(executed[:, k], planned[:, k]).max())
+                            for k in range(planned.shape[1]))
         values = {"stamp": motion.stamp, "samples": len(motion.q), "ended_by": motion.ended_by,
                   "max_deviation_m": deviation}
         scene = self.scene

@@ -30,13 +30,18 @@ from trajectory_msgs.msg import JointTrajectory
 from ptpnet_core.benchmarks.motion import pick_waypoints
 from ptpnet_core.kinematics import RobotModel
 from ptpnet_core.se3 import make_transform, rot_z
-from ptpnet_core.timing import time_joint_path
+from ptpnet_core.timing import REFERENCE_SAG_M, time_joint_path
 from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import matrices_to_pose_array, ns_to_stamp, stamp_to_ns
 from ptpnet_ros.params import as_overrides
 from ptpnet_ros.pick_coordinator import PickCoordinator
-from ptpnet_ros.sim_arm import JOINT_STATE_QOS, SimArm, distance_to_polyline
+from ptpnet_ros.sim_arm import (
+    JOINT_STATE_QOS,
+    SimArm,
+    distance_to_polyline,
+    planned_tool_paths,
+)
 from ptpnet_ros.trajectory_streamer import COMMAND_QOS, SETPOINT_QOS, TrajectoryStreamer
 
 WAIT_S = 20.0
@@ -351,6 +356,33 @@ def test_sim_arm_rides_out_a_pause_in_the_setpoints(graph):
         threading.Event().wait(0.01)
 
 
+def test_planned_tool_paths_follow_the_slerped_hook(robot):
+    """The deviation's reference: each tool point's path along the planned waypoints, as the
+    streamer interpolates them; a turn in place sweeps the finger tip along an arc."""
+    from ptpnet_core import se3
+
+    points = robot.tool_points_E
+    T0 = make_transform(np.eye(3), [0.5, 0.0, 0.2])
+    T1 = make_transform(rot_z(np.radians(40.0)), [0.5, 0.0, 0.2])   # turn about E's origin
+    T2 = make_transform(rot_z(np.radians(40.0)), [0.5, 0.1, 0.2])   # then a straight move
+    paths = planned_tool_paths(np.array([T0, T1, T2]), points)
+    assert paths.shape[1:] == (len(points), 3)
+    steps = np.linalg.norm(np.diff(paths, axis=0), axis=2)
+    assert steps.max() <= 0.001 + 1e-12
+    # Dense samples of the true paths lie on the polylines.
+    s = np.linspace(0.0, 1.0, 501)
+    truth = np.concatenate([se3.interpolate_poses(T0, T1, s), se3.interpolate_poses(T1, T2, s)])
+    truth_points = np.einsum("mij,pj->mpi", truth[:, :3, :3], points) + truth[:, None, :3, 3]
+    for k in range(len(points)):
+        assert distance_to_polyline(truth_points[:, k], paths[:, k]).max() < 1e-6
+    # The point farthest from E's z axis sweeps an arc of r·40°, then moves 0.1 m.
+    radial = np.linalg.norm(points[:, :2], axis=1)
+    k = int(radial.argmax())
+    assert radial[k] > 0.02
+    arc = np.linalg.norm(np.diff(paths[:, k], axis=0), axis=1).sum()
+    assert arc == pytest.approx(radial[k] * np.radians(40.0) + 0.1, rel=1e-4)
+
+
 def test_distance_to_polyline_against_dense_sampling():
     rng = np.random.default_rng(7)
     for _ in range(30):
@@ -560,8 +592,10 @@ def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
         assert float(report[f"{key}_ms"]) >= 0, key
         assert label in answer.message
     # With no lag the arm's path is the streamed one: no further from the plan than the
-    # setpoints are (the streamer's own figure).
-    assert float(result["max_deviation_m"]) <= float(report["planned_deviation_m"]) + 1e-9
+    # setpoints are (the streamer's own figure, on its polyline within REFERENCE_SAG_M of the
+    # plan, where the arm measures against the plan re-sampled at 1 mm).
+    assert float(result["max_deviation_m"]) <= (float(report["planned_deviation_m"])
+                                                + REFERENCE_SAG_M + 1e-6)
 
     # The reference: the core judge on the hook path of the joint states the arm published
     # from leaving home to the end of the motion (it then went back to home).
