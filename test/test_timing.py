@@ -167,8 +167,7 @@ def test_the_deviation_figure_is_that_of_the_whole_hook_from_the_plan(robot):
         timed = time_joint_path(robot.solve_trajectory_ik(W, robot.home), robot.limits, RATE)
         executed = robot.fk_tool_points(timed.positions[timed.times >= timed.path_start_s])
         s = np.linspace(0.0, 1.0, 1001)
-        plan = np.concatenate([se3.interpolate_poses(a, b, s) for a, b in zip(W[:-1], W[1:],
-                                                                             strict=True)])
+        plan = np.concatenate([se3.interpolate_poses(a, b, s) for a, b in itertools.pairwise(W)])
         planned = np.einsum("mij,pj->mpi", plan[:, :3, :3], points) + plan[:, None, :3, 3]
         truth = 0.0
         for k in range(len(points)):
