@@ -10,7 +10,11 @@ sim_camera:
             11pro_SL_TRX_FG, adizero_F50_TRX_FG_LEA]
     seed: 0
     distractors: 0
-    workspace_x: [0.35, 0.65]   # metres, base_link
+    # Where shoes are placed (the shoe origin, metres, base_link; yaw uniform): within the
+    # UR5's reach for the whole pick. The pick starts 15 cm behind the heel and 25 cm up, which
+    # the arm cannot reach beyond ~0.77 m from its base: with x up to 0.65 m, 13 % of the
+    # placements could not be picked by any trajectory (1 % with 0.50 m; test_perception_nodes).
+    workspace_x: [0.35, 0.50]
     workspace_y: [-0.2, 0.2]
     # Fraction of config/camera.yaml's 640x480. 0.5 = 320x240: the resolution the networks
     # were trained and evaluated at, and a quarter of the bytes through every node of the chain

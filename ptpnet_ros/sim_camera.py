@@ -83,7 +83,7 @@ class SimCameraConfig:
     distractors: int = field(default=0, metadata={
         "description": "boxes and cylinders placed on the table around the shoe",
         "range": (0, 10)})
-    workspace_x: tuple[float, ...] = field(default=(0.35, 0.65), metadata={
+    workspace_x: tuple[float, ...] = field(default=(0.35, 0.50), metadata={
         "description": "[low, high] of the shoe origin's x in base_link, metres",
         "range": (-2.0, 2.0)})
     workspace_y: tuple[float, ...] = field(default=(-0.2, 0.2), metadata={

@@ -637,6 +637,34 @@ def test_sim_camera_publishes_what_realsense_publishes_and_resets(rig_of):
     assert not np.allclose(new["T_W_shoe"], scene["T_W_shoe"])
 
 
+def test_sim_camera_places_shoes_where_the_arm_can_start_the_pick():
+    """The default workspace is the cell's layout: the expert's start pose (behind the heel,
+    above it) of a placed shoe must be within the arm's reach, or no trajectory can pick it.
+    With the old 0.65 m far edge, 13 % of the placements could not."""
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.expert import load_expert_config, start_pose
+    from ptpnet_core.kinematics import RobotModel
+    from ptpnet_core.paths import config_dir
+    from ptpnet_ros.params import load_params_file
+    from ptpnet_ros.sim_camera import SimCameraConfig, draw_placement
+
+    config = SimCameraConfig()
+    shipped = load_params_file(config_dir() / "sim_camera.yaml", "sim_camera")
+    assert tuple(shipped["workspace_x"]) == config.workspace_x
+    assert tuple(shipped["workspace_y"]) == config.workspace_y
+    planner = load_expert_config()
+    robot = RobotModel.from_config()
+    names = [n for n in config.shoes if "_" in n and n.split("_")[-1].isdigit()]
+    starts = {name: start_pose(resolve_shoe(name), planner) for name in names}
+    rng = np.random.default_rng(3)
+    unreachable = 0
+    n = 150
+    for _ in range(n):
+        name, T_W_shoe = draw_placement(rng, names, config.workspace_x, config.workspace_y)
+        unreachable += not robot._solve_first(T_W_shoe @ starts[name], robot.home).success
+    assert unreachable / n <= 0.03, f"{unreachable} of {n} placements out of the arm's reach"
+
+
 @pytest.mark.parametrize("pool", [0, 2])
 def test_sim_camera_noise_is_fresh_or_cycles_its_pool(ros_context, pool):
     from ptpnet_ros.sim_camera import SimCameraNode
