@@ -60,6 +60,8 @@ NODE_NAME = "sim_arm"
 JOINT_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+#: Longest wait of the first judgement for a scene on /sim/scene, seconds.
+SCENE_WAIT_S = 10.0
 #: Planned trajectories remembered for the deviation of the executed path (by image stamp).
 PLANS_KEPT = 8
 
@@ -201,10 +203,34 @@ class _Judge:
                 if kind == "scene":
                     self._load_scene(data)
                 else:
+                    if self.scene is None:
+                        self._await_scene()
                     self._node.result_pub.publish(self._judge(data))
             # Whatever one job raises, the thread must live on to judge the next pick.
             except Exception as exc:
                 self._node.get_logger().error(f"sim_arm judge failed on a {kind}: {exc!r}")
+
+    def _await_scene(self) -> None:
+        """Before the first scene: wait (up to ``SCENE_WAIT_S``) for one to arrive and load it.
+        Right after start-up the latched /sim/scene can be matched after the first motion
+        already ended (the cell's first pick was once judged against no scene)."""
+        deadline = time.monotonic() + SCENE_WAIT_S
+        while self.scene is None and (remaining := deadline - time.monotonic()) > 0:
+            try:
+                job = self._jobs.get(timeout=remaining)
+            except queue.Empty:
+                return
+            if job is None or job[0] != "scene":
+                # Stop, or another motion: keep it for after this one (order is kept, as
+                # nothing else takes from the queue).
+                self._requeue_front(job)
+                return
+            self._load_scene(job[1])
+
+    def _requeue_front(self, job) -> None:
+        with self._jobs.mutex:
+            self._jobs.queue.appendleft(job)
+            self._jobs.not_empty.notify()
 
     def _load_scene(self, text: str) -> None:
         from ptpnet_core.catalog import resolve_shoe

@@ -356,6 +356,36 @@ def test_sim_arm_rides_out_a_pause_in_the_setpoints(graph):
         threading.Event().wait(0.01)
 
 
+def test_sim_arm_judges_its_first_motion_against_a_scene_that_comes_late(graph):
+    """Right after start-up the latched scene can reach the arm after its first motion ended;
+    the judgement waits for it instead of reporting that there is no scene."""
+    sim = arm(graph, motion_end_periods=10)
+    results = graph.record(DiagnosticStatus, "/sim_arm/pick_result", qos.DIAGNOSTICS,
+                           ms.status_values)
+    states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
+                          lambda m: np.array(m.position))
+    pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
+                                       SETPOINT_QOS)
+    graph.wait_matched(pub)
+    states.wait_for(lambda q: True, "a joint state")
+    target = sim.home + np.array([0.05, -0.05, 0.02, 0.0, 0.03, -0.1])
+    pub.publish(Float64MultiArray(data=target.tolist()))
+    states.wait_for(lambda q: np.allclose(q, target), "the arm at the target")
+    deadline = time.monotonic() + WAIT_S
+    while not np.allclose(states.items[-1], sim.home):  # the motion has ended
+        assert time.monotonic() < deadline, "the motion did not end"
+        threading.Event().wait(0.01)
+    threading.Event().wait(0.3)
+    assert sim.scene is None and not results.items
+    scene_pub = graph.probe.create_publisher(String, "/sim/scene", qos.LATCHED)
+    scene_pub.publish(String(data=json.dumps({
+        "shoe": "pump_000", "T_W_shoe": make_transform(rot_z(0.1), [0.5, 0.0, 0.0]).tolist(),
+        "seed": 0})))
+    result = results.wait_for(lambda v: True, "a pick result", timeout_s=60.0)
+    assert result["outcome"] != "no_scene", result
+    assert result["shoe"] == "pump_000"
+
+
 def test_planned_tool_paths_follow_the_slerped_hook(robot):
     """The deviation's reference: each tool point's path along the planned waypoints, as the
     streamer interpolates them; a turn in place sweeps the finger tip along an arc."""
