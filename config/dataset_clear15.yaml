@@ -3,7 +3,8 @@
 # with 15 mm is planned with 10 mm, then with the 4 mm margin alone (planner
 # approach_clearance_fallbacks_m, ptpnet_core/expert.py). On the 10 mm data the shipped
 # network's held-out failures were still mostly approach penetrations of 3-9 mm at the heel's
-# rim, while 15 mm for every shoe sent 3 of 8 held-out shoes to the plain expert.
+# rim, while 15 mm for every shoe sent 3 of 8 held-out shoes to the plain expert. Each rung
+# has 60 s (not 120 s): a boot that keeps neither clearance then costs what it did before.
 # `ptpnet dataset make --config config/dataset_clear15.yaml --out data/ptpnet_clear15 --workers 2`
 # Dataset generation (ptpnet_core.dataset.DatasetConfig, `ptpnet dataset make`). File names are
 # relative to this folder; rig and planner may also be mappings of their fields, with an
@@ -18,7 +19,7 @@ camera: camera.yaml          # intrinsics; its depth_noise block is the D435 mod
 rig: {file: rig.yaml, stops: 24, step_deg: 15.0}
 # The RRT expert, one trajectory per shoe. Its wall-clock limit is lifted so that the iteration
 # budget alone decides: a plan must not depend on how busy the machine is.
-planner: {file: planner.yaml, time_limit_s: 120.0, approach_clearance_m: 0.015,
+planner: {file: planner.yaml, time_limit_s: 60.0, approach_clearance_m: 0.015,
           approach_clearance_fallbacks_m: [0.010]}
 # Each view draws its scene (shoe material, table, distractors) from a per-shoe pool of this
 # many random scenes, and its own random light and depth noise.
