@@ -616,12 +616,12 @@ def test_sim_camera_publishes_what_realsense_publishes_and_resets(rig_of):
     first, second = (msg_to_image(d).astype(np.int32) for d in depth[:2])
     assert (first != second).mean() > 0.05
     scene = json.loads(scenes[-1].data)
-    name, T_W_shoe = draw_placement(np.random.default_rng([5, 0]), node.shoes, (0.35, 0.65),
-                                    (-0.2, 0.2))
+    box_x, box_y = node.config.workspace_x, node.config.workspace_y
+    name, T_W_shoe = draw_placement(np.random.default_rng([5, 0]), node.shoes, box_x, box_y)
     assert (scene["shoe"], scene["seed"], scene["scene_index"]) == (name, 5, 0)
     np.testing.assert_allclose(scene["T_W_shoe"], T_W_shoe)
     np.testing.assert_allclose(scene["T_base_camera"], load_calibration())
-    assert 0.35 <= T_W_shoe[0, 3] <= 0.65 and -0.2 <= T_W_shoe[1, 3] <= 0.2
+    assert box_x[0] <= T_W_shoe[0, 3] <= box_x[1] and box_y[0] <= T_W_shoe[1, 3] <= box_y[1]
 
     rig.spin_until(lambda: client.service_is_ready(), "the reset service")
     future = client.call_async(Trigger.Request())
@@ -631,8 +631,7 @@ def test_sim_camera_publishes_what_realsense_publishes_and_resets(rig_of):
     assert json.loads(response.message)["scene_index"] == 1
     rig.spin_until(lambda: json.loads(scenes[-1].data)["scene_index"] == 1, "the new scene")
     new = json.loads(scenes[-1].data)
-    _, T_W_shoe_1 = draw_placement(np.random.default_rng([5, 1]), node.shoes, (0.35, 0.65),
-                                   (-0.2, 0.2))
+    _, T_W_shoe_1 = draw_placement(np.random.default_rng([5, 1]), node.shoes, box_x, box_y)
     np.testing.assert_allclose(new["T_W_shoe"], T_W_shoe_1)
     assert not np.allclose(new["T_W_shoe"], scene["T_W_shoe"])
 
