@@ -7,7 +7,7 @@ model:
   levels: 4
   gray_divisor: 255.0
   depth_divisor_m: 1.0
-dataset: data/ptpnet_v2
+dataset: data/ptpnet_wide
 train_split: train
 val_splits:
 - held_out_instances
@@ -40,16 +40,16 @@ loss:
   dice_weight: 1.0
 subset_fraction: 0.5
 init_from: models/unet
-lr: 0.0003
+lr: 0.0002
 lr_milestones:
-- 900
+- 700
 lr_gamma: 0.5
 weight_decay: 0.0001
 batch_size: 32
 epochs: 1000
 max_steps: null
-max_minutes: 25.0
-seed: 1
+max_minutes: 35
+seed: 2
 workers: 1
 device: auto
 threads: 1
