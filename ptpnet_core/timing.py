@@ -35,8 +35,11 @@ SPEED_PLAN_FRACTION = 0.8
 OVERSHOOT_RAD = 0.002
 #: Halvings of a pass-through velocity next to a straying segment before it is set to zero.
 MAX_HALVINGS = 3
-#: Rounds of slowing down and retiming straying segments.
-MAX_REPAIR_ROUNDS = 12
+#: Rounds of slowing down and retiming straying segments. A point is at rest after
+#: MAX_HALVINGS + 1 slow-downs, but a round judged fine on the segments' own samples can still
+#: stray at the setpoints' phase and take another round; 12 left an expert trajectory placed
+#: as in the cell one round short.
+MAX_REPAIR_ROUNDS = 20
 #: Relative slack on the limit checks (ruckig meets limits to rounding).
 LIMIT_TOLERANCE = 1e-6
 
@@ -498,6 +501,8 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
                                        float(starts[1]) if transfer else 0.0,
                                        float(deviation.max()), repair,
                                        tuple(joint_path.joint_names), starts, tuple(segments))
+        if repair == MAX_REPAIR_ROUNDS:
+            break
         # Slow down the pass-through points at both ends of every segment that strays: halve
         # their velocities a few times, then stop there. A rest-to-rest segment runs on the
         # straight joint-space line, which the IK kept within the bound.
@@ -510,6 +515,7 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
                     touched.add(i)
         if not touched:
             break
+        # The loop's next round checks these repairs (the last round only checks).
         for k in sorted({k for i in touched for k in (i - 1, i) if 0 <= k < len(segments)}):
             segments[k] = plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
             if k >= first:
@@ -517,10 +523,13 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
                                   segments[k].duration)
                 P_k = np.array([segments[k].at_time(t)[0] for t in local.tolist()])
                 worst[k] = worst_of(P_k, np.full(len(local), k))[1][k]
+    at_rest = all(not V[i].any() for k in bad.tolist() for i in (k, k + 1))
     raise TimingError(f"the timed hook path leaves the planned Cartesian path by "
-                      f"{float(worst.max()) * 1000:.2f} mm (bound "
+                      f"{float(worst[bad].max()) * 1000:.2f} mm (bound "
                       f"{joint_path.max_dev_m * 1000:.2f} mm) on segment(s) "
-                      f"{bad.tolist()} even at rest there; densify the joint path")
+                      f"{bad.tolist()} "
+                      + ("even at rest there; densify the joint path" if at_rest else
+                         f"after {MAX_REPAIR_ROUNDS} rounds of slowing down"))
 
 
 def _check_limits(V: np.ndarray, A: np.ndarray, limits: JointLimits) -> None:

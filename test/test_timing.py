@@ -181,6 +181,27 @@ def test_the_deviation_figure_is_that_of_the_whole_hook_from_the_plan(robot):
         assert timed.max_deviation_m <= 0.005
 
 
+def test_the_last_repair_round_is_checked_and_a_failure_names_a_figure_beyond_the_bound(
+        robot, monkeypatch):
+    import re
+
+    from ptpnet_core import timing
+
+    W = make_transform(rot_z(-1.824), [0.432, 0.045, 0.0]) @ pick_waypoints((0.0, 0.0, 0.0))
+    path = robot.solve_trajectory_ik(W, robot.home)
+    needed = time_joint_path(path, robot.limits, RATE).repair_rounds
+    assert needed >= 2
+    # Exactly enough rounds: the last repair is checked and the trajectory is returned.
+    monkeypatch.setattr(timing, "MAX_REPAIR_ROUNDS", needed)
+    assert time_joint_path(path, robot.limits, RATE).repair_rounds == needed
+    # One short: the error names the straying segment's figure, which is beyond the bound.
+    monkeypatch.setattr(timing, "MAX_REPAIR_ROUNDS", needed - 1)
+    with pytest.raises(TimingError, match=f"after {needed - 1} rounds of slowing down") as info:
+        time_joint_path(path, robot.limits, RATE)
+    figure = float(re.search(r"by ([0-9.]+) mm", str(info.value)).group(1))
+    assert figure > path.max_dev_m * 1000
+
+
 def test_pass_through_velocities_properties(robot):
     limits = robot.limits
     rng = np.random.default_rng(8)
