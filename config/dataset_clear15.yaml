@@ -6,6 +6,9 @@
 # rim, while 15 mm for every shoe sent 3 of 8 held-out shoes to the plain expert. Each rung
 # has 60 s (not 120 s): a boot that keeps neither clearance then costs what it did before.
 # `ptpnet dataset make --config config/dataset_clear15.yaml --out data/ptpnet_clear15 --workers 2`
+# (28 minutes, a UNet training beside it for most of them). Of 145 training shoes, 103 kept
+# 15 mm, 31 fell back to 10 mm (25 of them sneakers) and 11 to the margin (10 boots). A network
+# trained on it did not beat the shipped one (config/train_ptpnet_clear15_cpu.yaml).
 # Dataset generation (ptpnet_core.dataset.DatasetConfig, `ptpnet dataset make`). File names are
 # relative to this folder; rig and planner may also be mappings of their fields, with an
 # optional `file` whose fields they override.

@@ -6,6 +6,11 @@
 #   with 15 mm of approach clearance away from the goal where a plan keeps it, else 10 mm,
 #   else the margin;
 # - lr 3e-4, x 0.3 after 2500 and again after 4000 steps.
+# Tried on 2026-12-18 (50 minutes, 3626 steps; best validation at the last) and NOT shipped:
+# held-out picks with the rendered mask 22 / 40, against the shipped model's 28 / 40 (`ptpnet
+# eval --model runs/ptpnet_clear15 --shoes held-out --n 40 --seed 0 --gt-mask --json`). The
+# 15 mm expert's paths differ from the 10 mm expert's by 21-26 mm and 39-47 degrees a waypoint
+# (high heels, pumps, loafers): the net had to unlearn more than the clearance gave.
 kind: ptpnet
 
 # Data: a folder made by `ptpnet dataset make`. Validation is on held-out shoes only: the
