@@ -16,6 +16,7 @@ Units: radians, rad/s, rad/s², rad/s³, seconds; positions (K, 6) in the robot'
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -114,17 +115,35 @@ def _speed_change_distance(v0: float, v1: float, accel: float, jerk: float) -> f
 
 
 def _reachable_speed(v0: float, cap: float, length: float, accel: float, jerk: float) -> float:
-    """Largest speed <= ``cap`` reachable from ``v0`` within ``length`` (bisection)."""
+    """Largest speed <= ``cap`` reachable from ``v0`` within ``length``, in closed form: with
+    dv = v1 - v0, :func:`_speed_change_distance` is (2·v0 + dv)·sqrt(dv/j) below dv = a²/j (a
+    cubic in x = sqrt(dv): x³ + 2·v0·x = L·sqrt(j), one positive root) and
+    (v0 + dv/2)·(dv/a + a/j) above it (a quadratic in dv); both increase with dv."""
     if cap <= v0 or _speed_change_distance(v0, cap, accel, jerk) <= length:
         return cap
-    low, high = v0, cap
-    for _ in range(30):
-        mid = 0.5 * (low + high)
-        if _speed_change_distance(v0, mid, accel, jerk) <= length:
-            low = mid
-        else:
-            high = mid
-    return low
+    if length <= 0.0:
+        return v0
+    if _speed_change_distance(v0, v0 + accel * accel / jerk, accel, jerk) >= length:
+        # Cardano for x³ + p·x - q = 0 with p = 2·v0 >= 0, q = L·sqrt(j) > 0.
+        # Cardano cancels badly when v0 dominates; two Newton steps polish the root.
+        p, q = 2.0 * v0, length * math.sqrt(jerk)
+        root = math.sqrt(q * q / 4.0 + p * p * p / 27.0)
+        x = (q / 2.0 + root) ** (1.0 / 3.0) - math.copysign(abs(root - q / 2.0) ** (1.0 / 3.0),
+                                                            root - q / 2.0)
+        for _ in range(2):
+            x -= (x * x * x + p * x - q) / (3.0 * x * x + p)
+        dv = x * x
+    else:
+        # dv²/(2a) + dv·(v0/a + a/(2j)) + v0·a/j - L = 0, the positive root in the form that
+        # does not cancel.
+        qa, qb, qc = 0.5 / accel, v0 / accel + accel / (2.0 * jerk), v0 * accel / jerk - length
+        dv = -2.0 * qc / (qb + math.sqrt(qb * qb - 4.0 * qa * qc))
+    # Rounding (of v0 + dv above all, when dv is tiny beside v0) must not put the speed past
+    # what the length allows: the bisection this replaces never did.
+    v1 = min(cap, v0 + dv * (1.0 - 1e-9))
+    while v1 > v0 and _speed_change_distance(v0, v1, accel, jerk) > length:
+        v1 = v0 + (v1 - v0) * 0.999
+    return max(v0, v1)
 
 
 def pass_through_velocities(points: np.ndarray, limits: JointLimits,
@@ -293,7 +312,12 @@ def _sample(segments: list, rate_hz: float):
     local = np.minimum(times - starts[seg_of], durations[seg_of])
     states = [segments[s].at_time(t) for s, t in zip(seg_of.tolist(), local.tolist(),
                                                      strict=True)]
-    P, V, A = (np.array(column) for column in zip(*states, strict=True))
+    # (position, velocity, acceleration) lists per sample, flattened in one pass: building
+    # the arrays from nested lists cost more than sampling them.
+    dof = len(states[0][0])
+    flat = np.fromiter(itertools.chain.from_iterable(itertools.chain.from_iterable(states)),
+                       dtype=np.float64, count=len(states) * 3 * dof).reshape(len(states), 3, dof)
+    P, V, A = (np.ascontiguousarray(flat[:, i]) for i in range(3))
     return times, P, V, A, starts, total, seg_of
 
 

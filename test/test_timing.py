@@ -18,7 +18,9 @@ from ptpnet_core.timing import (
     TimingError,
     _change_distances,
     _feasible_scale,
+    _reachable_speed,
     _SegmentPlanner,
+    _speed_change_distance,
     pass_through_velocities,
     time_joint_path,
 )
@@ -226,6 +228,30 @@ def test_pass_through_velocities_properties(robot):
         for k in range(len(D)):
             assert _feasible_scale(V[k], V[k + 1], D[k], 0.8 * limits.acceleration,
                                    0.8 * limits.jerk) > 0.999
+
+
+def test_reachable_speed_is_the_largest_that_fits_its_length():
+    """The closed form against the distance function: the speed fits its length and a
+    relative 1e-6 more change does not (unless it is the cap), across both jerk-limited regimes
+    and tiny changes beside a large start speed, where rounding of v0 + dv matters."""
+    rng = np.random.default_rng(13)
+    below_cap = 0
+    for _ in range(3000):
+        v0 = rng.uniform(0.0, 2.0) * rng.integers(0, 2)
+        cap = v0 + rng.uniform(0.0, 3.0)
+        length = 10.0 ** rng.uniform(-6, 0)
+        accel, jerk = rng.uniform(0.5, 10.0), rng.uniform(5.0, 100.0)
+        v1 = _reachable_speed(v0, cap, length, accel, jerk)
+        assert v0 <= v1 <= cap
+        assert _speed_change_distance(v0, v1, accel, jerk) <= length
+        if v1 < cap:
+            below_cap += 1
+            # Where the change is tiny beside v0, v0 + dv carries few digits of dv and the
+            # speed may give up a little to stay within the length.
+            slack = 1e-6 if v1 - v0 > 1e-6 * v0 else 1e-2
+            more = v0 + (v1 - v0) * (1.0 + slack)
+            assert _speed_change_distance(v0, more, accel, jerk) > length
+    assert below_cap > 1000
 
 
 def test_feasible_scale_is_the_exact_bound_of_the_change_distances(robot):
