@@ -7,10 +7,11 @@ ros2/demos ``demo_nodes_py`` (jazzy branch), not rolling's ``with rclpy.init():`
 
 Signals are handled here, not by rclpy. rclpy's own handler shuts the context down the moment
 SIGINT arrives, while a node's worker thread may be publishing on it: the inference node then
-died of SIGSEGV at shutdown about once in three cell runs. Here SIGINT and SIGTERM only raise
-``KeyboardInterrupt`` in the spinning thread; the node is destroyed (which stops its workers)
-and only then is the context shut down. The handlers are installed even when the process
-inherited SIGINT ignored, as one started in the background by a non-interactive shell does.
+died of SIGSEGV at shutdown about once in three cell runs. Here SIGINT and SIGTERM only ask the
+spin loop to stop (a second signal raises ``KeyboardInterrupt``); the node is destroyed (which
+stops its workers) and only then is the context shut down. The handlers are installed even
+when the process inherited SIGINT ignored, as one started in the background by a
+non-interactive shell does.
 """
 
 from __future__ import annotations
@@ -34,13 +35,23 @@ from ptpnet_core.errors import PtpnetError
 SPIN_WAIT_S = 0.1
 
 
-def _raise_keyboard_interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+class _StopRequest:
+    """Set by SIGINT/SIGTERM. The first signal only asks the spin loop to stop (an exception
+    raised at an arbitrary point lands inside rclpy's C++ → Python conversions, where pybind11
+    turns it into a RuntimeError that killed the streamer at shutdown); a second one raises
+    ``KeyboardInterrupt``, for a callback that does not return."""
 
+    def __init__(self) -> None:
+        self.requested = False
 
-def _raise_keyboard_interrupt_on(*signals: signal.Signals) -> None:
-    for signum in signals:
-        signal.signal(signum, _raise_keyboard_interrupt)
+    def __call__(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+        self.requested = True
+
+    def install(self, *signals: signal.Signals) -> None:
+        for signum in signals:
+            signal.signal(signum, self)
 
 
 def run_node(make_node: Callable[[], Node], logger_name: str,
@@ -54,7 +65,8 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
         lets callbacks of different callback groups run at once (``MultiThreadedExecutor``).
     :returns: the process exit status: 0 after a clean shutdown, 1 if the node refused to start.
     """
-    _raise_keyboard_interrupt_on(signal.SIGINT, signal.SIGTERM)
+    stop = _StopRequest()
+    stop.install(signal.SIGINT, signal.SIGTERM)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     executor: Executor | None = None
@@ -62,8 +74,8 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
         node = make_node()
         executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(threads)
         executor.add_node(node)
-        # Bounded waits: a signal's Python handler runs only between them.
-        while rclpy.ok():
+        # Bounded waits, so that a stop request is seen within SPIN_WAIT_S.
+        while rclpy.ok() and not stop.requested:
             executor.spin_once(timeout_sec=SPIN_WAIT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
