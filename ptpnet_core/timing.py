@@ -214,15 +214,6 @@ def pass_through_velocities(points: np.ndarray, limits: JointLimits,
     return V
 
 
-def _change_distances(v0: np.ndarray, v1: np.ndarray, accel: np.ndarray, jerk: np.ndarray
-                      ) -> np.ndarray:
-    """Per joint: :func:`_speed_change_distance` for speeds (n,) >= 0, vectorised."""
-    dv = np.abs(v1 - v0)
-    duration = np.where(dv >= accel * accel / jerk, dv / accel + accel / jerk,
-                        2.0 * np.sqrt(dv / jerk))
-    return 0.5 * (v0 + v1) * duration
-
-
 def _largest_scale(speed_sum: float, speed_change: float, length: float, accel: float,
                    jerk: float) -> float:
     """The largest s >= 0 with :func:`_speed_change_distance` of a speed change scaled by s

@@ -478,22 +478,29 @@ def test_coordinator_logs_a_failed_answer_after_a_successful_one(graph):
         coordinator._log_answer(success, f"test answer, success {success}")
 
 
-def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
-    _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
+def refusing_streamer(graph: Graph) -> Recorder:
+    """A stand-in trajectory_streamer that records each trajectory sent for execution and
+    refuses it; the recorder."""
     probe = graph.probe
-    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
     status_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/execution_status",
                                         qos.DIAGNOSTICS)
     executed = Recorder()
 
-    def fake_streamer(msg: PoseArray) -> None:
+    def refuse(msg: PoseArray) -> None:
         executed(msg)
         status_pub.publish(ms.make_status("fake_streamer", ms.WARN, "refused", {
             "state": ms.REFUSED, "stamp": ms.stamp_key(msg.header.stamp),
             "reason": "test: refused on purpose"}))
 
-    probe.create_subscription(PoseArray, "/ptpnet/execute_trajectory", fake_streamer,
-                              COMMAND_QOS)
+    probe.create_subscription(PoseArray, "/ptpnet/execute_trajectory", refuse, COMMAND_QOS)
+    return executed
+
+
+def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
+    _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
+    probe = graph.probe
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    executed = refusing_streamer(graph)
     W = pick_waypoints()
     old_stamp = ns_to_stamp(probe.get_clock().now().nanoseconds - 10 * 10**9)
     graph.wait_matched(robot_pub)
@@ -524,20 +531,9 @@ def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph):
     probe = graph.probe
     camera_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
     robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
-    status_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/execution_status",
-                                        qos.DIAGNOSTICS)
     reports = graph.record(DiagnosticStatus, "/pick_coordinator/report", qos.DIAGNOSTICS,
                            ms.status_values)
-    executed = Recorder()
-
-    def fake_streamer(msg: PoseArray) -> None:
-        executed(msg)
-        status_pub.publish(ms.make_status("fake_streamer", ms.WARN, "refused", {
-            "state": ms.REFUSED, "stamp": ms.stamp_key(msg.header.stamp),
-            "reason": "test: refused on purpose"}))
-
-    probe.create_subscription(PoseArray, "/ptpnet/execute_trajectory", fake_streamer,
-                              COMMAND_QOS)
+    executed = refusing_streamer(graph)
     graph.wait_matched(camera_pub)
     graph.wait_matched(robot_pub)
     W = pick_waypoints()

@@ -16,7 +16,6 @@ from ptpnet_core.se3 import make_transform, rot_z
 from ptpnet_core.timing import (
     OVERSHOOT_RAD,
     TimingError,
-    _change_distances,
     _feasible_scale,
     _reachable_speed,
     _SegmentPlanner,
@@ -260,14 +259,18 @@ def test_feasible_scale_is_the_exact_bound_of_the_change_distances(robot):
     accel, jerk = 0.8 * robot.limits.acceleration, 0.8 * robot.limits.jerk
     rng = np.random.default_rng(11)
 
+    def change(u0, u1):
+        return np.array([_speed_change_distance(x, y, a, j)
+                         for x, y, a, j in zip(u0, u1, accel, jerk, strict=True)])
+
     def fits(s, v0, v1, d):
         along0, along1 = v0 * d >= 0, v1 * d >= 0
         a0, a1 = np.where(along0, np.abs(v0), 0.0), np.where(along1, np.abs(v1), 0.0)
         b0, b1 = np.where(along0, 0.0, np.abs(v0)), np.where(along1, 0.0, np.abs(v1))
         zero = np.zeros_like(v0)
-        return bool((_change_distances(s * a0, s * a1, accel, jerk) <= np.abs(d) + 1e-12).all()
-                    and (_change_distances(s * b0, zero, accel, jerk) <= OVERSHOOT_RAD).all()
-                    and (_change_distances(s * b1, zero, accel, jerk) <= OVERSHOOT_RAD).all())
+        return bool((change(s * a0, s * a1) <= np.abs(d) + 1e-12).all()
+                    and (change(s * b0, zero) <= OVERSHOOT_RAD).all()
+                    and (change(s * b1, zero) <= OVERSHOOT_RAD).all())
 
     below_one = 0
     for _ in range(300):
