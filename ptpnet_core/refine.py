@@ -1,0 +1,337 @@
+"""Depth-guided clearance: nudge a predicted approach out of the shoe surface the camera sees.
+
+Beyond the paper (which executes the network's waypoints as they come). The compact PtPNet
+regresses the expert's waypoints to within about 2 cm, and most picks it fails are approach
+penetrations 3–9 mm deep into a collar or a heel counter that the judge tolerates to 2 mm. The
+frame the network saw also shows those surfaces: the masked depth back-projects to the shoe's
+visible points. :func:`refine_trajectory` moves the approach waypoints (never the goal, never
+the lift) until no collision sphere of the hook's lower part comes within its radius plus
+``clearance_m`` of a visible point, the planning-scene check MoveIt makes against an octomap,
+here as a few pushes on the waypoints instead of a replan.
+
+How (all in the camera frame of the frame):
+
+1. The visible points: every masked pixel with a depth reading, back-projected through K.
+2. The approach, sampled: between consecutive waypoints up to the goal (the last but one),
+   at most ``sample_step_m`` of hook motion apart (|Δt| + reach·Δθ), by the executed
+   interpolation (translation linear, rotation slerp: ``se3.interpolate_poses``). At each
+   sample, the hook's collision spheres up to ``hook_height_m`` above the catch point.
+   Translation is interpolated linearly, so shifting waypoint i by δ_i shifts a sphere at
+   fraction s of edge (i, i+1) by exactly (1 − s)·δ_i + s·δ_{i+1}.
+3. Each sphere closer than r + clearance to its nearest visible point is pushed away from it
+   by the shortfall, the push tilted toward the lift direction (waypoint N−1 minus N−2, the
+   table's normal in the expert's plans) where it points less than ``up_bias`` up, so that
+   a hook squeezed between two walls rises out rather than rattling sideways. Each movable
+   waypoint moves by ``gain`` times the weighted mean of the pushes it carries, its total
+   shift capped at ``max_shift_m``; samples on the last edge within 10 % of the goal cannot
+   be fixed by the waypoints that move, so they neither push nor count.
+4. Repeat up to ``iterations`` times; keep the shifts whose worst remaining intrusion is
+   smallest, and only if it is smaller than at the start (a refinement never makes the
+   network's answer worse by its own measure).
+
+The depth only shows surfaces that face the camera: a penetration of a hidden wall is not seen
+and not fixed. Nothing here knows the shoe's model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from ptpnet_core import se3
+from ptpnet_core.errors import ConfigError, GeometryError
+
+#: Fraction of the last approach edge, next to the fixed goal, whose intrusions are left alone.
+_GOAL_END_FRACTION = 0.9
+#: The pushes stop once the worst shortfall is this small (metres): a fraction of a clearance
+#: of millimetres, which the pushes otherwise only approach.
+_DONE_M = 2e-4
+#: ... or when the best shortfall has not improved by _DONE_M for this many rounds.
+_PATIENCE = 8
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Settings of :func:`refine_trajectory` (the cell's in ``config/inference.yaml``,
+    the evaluation's in ``config/eval.yaml``; metres).
+
+    :raises ConfigError: naming the field.
+    """
+
+    enabled: bool = field(default=True, metadata={
+        "description": "refine the predicted approach against the visible shoe surface "
+                       "(false: publish the network's waypoints unchanged, as the paper)"})
+    clearance_m: float = field(default=0.003, metadata={
+        "description": "wanted gap between the hook's surface and a visible shoe point, metres",
+        "range": (0.0, 0.05)})
+    max_shift_m: float = field(default=0.03, metadata={
+        "description": "largest shift of one waypoint, metres", "range": (0.0, 0.2)})
+    iterations: int = field(default=30, metadata={
+        "description": "push rounds at most", "range": (1, 1000)})
+    gain: float = field(default=1.5, metadata={
+        "description": "a waypoint moves by this times the mean push it carries",
+        "range": (0.01, 10.0)})
+    up_bias: float = field(default=0.5, metadata={
+        "description": "pushes pointing less than this up the lift direction are tilted up "
+                       "to it (cosine; 0 = straight away from the surface)",
+        "range": (0.0, 1.0)})
+    sample_step_m: float = field(default=0.003, metadata={
+        "description": "largest hook motion between two checked poses, metres",
+        "range": (0.0005, 0.05)})
+    hook_height_m: float = field(default=0.12, metadata={
+        "description": "spheres of the hook up to this height above the catch point (E's z) "
+                       "are checked, metres", "range": (0.0, 1.0)})
+    sphere_spacing_m: float = field(default=0.004, metadata={
+        "description": "the hook's collision spheres are thinned to about this spacing, metres",
+        "range": (0.0, 0.05)})
+    max_points: int = field(default=20000, metadata={
+        "description": "visible points kept at most (evenly strided)", "range": (100, 10**7)})
+    min_points: int = field(default=50, metadata={
+        "description": "fewer visible points than this: no refinement", "range": (1, 10**6)})
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("bool", bool):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"refine.{f.name} must be true or false, got {value!r}")
+                continue
+            low, high = f.metadata["range"]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                    f.type in ("int", int) and not isinstance(value, int)):
+                kind = "an integer" if f.type in ("int", int) else "a number"
+                raise ConfigError(f"refine.{f.name} must be {kind} in [{low}, {high}], "
+                                  f"got {value!r}")
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ConfigError(f"refine.{f.name} must be in [{low}, {high}], got {value!r}")
+            if f.type in ("float", float):
+                object.__setattr__(self, f.name, float(value))
+
+    @classmethod
+    def from_dict(cls, data: dict | None) -> RefineConfig:
+        """:raises ConfigError: on an unknown key or a bad value."""
+        data = {} if data is None else data
+        if not isinstance(data, dict):
+            raise ConfigError(f"refine config must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"refine config has unknown keys {unknown}; expected some of "
+                              f"{sorted(known)}")
+        return cls(**data)
+
+
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """What :func:`refine_trajectory` did.
+
+    :param trajectory: (N, 4, 4) the waypoints to execute (the input's when not ``applied``).
+    :param shifts_m: (N, 3) translation added to each waypoint (zeros when not ``applied``).
+    :param intrusion_before_m: worst shortfall of the hook's gap to the visible surface below
+        r + clearance along the network's approach (0: clear), over the samples that count.
+    :param intrusion_after_m: the same along the returned approach.
+    :param iterations: push rounds made.
+    :param applied: whether the shifts were kept.
+    :param reason: a sentence for the log.
+    """
+
+    trajectory: np.ndarray
+    shifts_m: np.ndarray
+    intrusion_before_m: float
+    intrusion_after_m: float
+    iterations: int
+    applied: bool
+    reason: str
+
+    @property
+    def max_shift_m(self) -> float:
+        return float(np.linalg.norm(self.shifts_m, axis=1).max())
+
+
+def _check_inputs(T: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray) -> None:
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 3:
+        raise GeometryError(f"trajectory must be (N >= 3, 4, 4) poses (approach, goal, lift), "
+                            f"got shape {T.shape}")
+    if not np.isfinite(T).all():
+        raise GeometryError("trajectory holds NaN or inf")
+    if depth_m.ndim != 2 or mask.shape != depth_m.shape:
+        raise GeometryError(f"depth {depth_m.shape} and mask {mask.shape} must be one (H, W) "
+                            "size")
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise GeometryError(f"K must be a finite (3, 3) intrinsic matrix with positive focal "
+                            f"lengths, got {K.tolist()}")
+
+
+def visible_points(depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray,
+                   max_points: int) -> np.ndarray:
+    """(P, 3) camera-frame points of the masked pixels with a finite, positive depth, evenly
+    strided down to at most ``max_points``."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    valid = mask & np.isfinite(depth) & (depth > 0)
+    rows, cols = np.nonzero(valid)
+    if len(rows) > max_points:
+        keep = np.linspace(0, len(rows) - 1, max_points).astype(np.int64)
+        rows, cols = rows[keep], cols[keep]
+    z = depth[rows, cols]
+    x = (cols - K[0, 2]) / K[0, 0] * z
+    y = (rows - K[1, 2]) / K[1, 1] * z
+    return np.stack([x, y, z], axis=1)
+
+
+def hook_spheres(hook, config: RefineConfig) -> tuple[np.ndarray, float]:
+    """The hook's collision spheres that the refinement checks: (K, 3) centres in E up to
+    ``hook_height_m`` above the catch point, thinned to about ``sphere_spacing_m``, and
+    their radius."""
+    centres, radius = hook.collision_spheres()
+    centres = np.asarray(centres, dtype=np.float64)
+    centres = centres[centres[:, 2] <= config.hook_height_m]
+    stride = max(1, int(config.sphere_spacing_m / hook.sphere_spacing_m + 1e-9))
+    return centres[::stride], float(radius)
+
+
+def _approach_samples(T: np.ndarray, reach_m: float, step_m: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Poses along the approach edges (0, 1) … (N−3, N−2) as ``se3.interpolate_poses`` moves:
+    (M, 3, 3) rotations, (M, 3) translations, (M,) edge index and (M,) fraction along the edge
+    (both ends included)."""
+    q = se3.matrix_to_quaternion(T[:-1, :3, :3])
+    t = T[:-1, :3, 3]
+    quats, trans, edge, frac = [], [], [], []
+    for i in range(len(T) - 2):
+        angle = 2.0 * math.acos(min(1.0, abs(float(q[i] @ q[i + 1]))))
+        motion = float(np.linalg.norm(t[i + 1] - t[i])) + reach_m * angle
+        n = max(1, math.ceil(motion / step_m))
+        s = np.arange(n + 1) / n
+        quats.append(se3.slerp(q[i], q[i + 1], s))
+        trans.append(t[i] + s[:, None] * (t[i + 1] - t[i]))
+        edge.append(np.full(n + 1, i))
+        frac.append(s)
+    return (se3.quaternion_to_matrix(np.concatenate(quats)), np.concatenate(trans),
+            np.concatenate(edge), np.concatenate(frac))
+
+
+def _waypoint_shifts(push: np.ndarray, edge: np.ndarray, wa: np.ndarray, wb: np.ndarray,
+                     goal: int) -> np.ndarray:
+    """(goal, 3): for each movable waypoint the mean of the pushes of the spheres it carries,
+    weighted by their interpolation weight on it (zeros where no push reaches)."""
+    rows = np.concatenate([edge, edge + 1])
+    w = np.concatenate([wa, wb])
+    keep = rows < goal
+    total = np.zeros((goal, 3))
+    np.add.at(total, rows[keep], w[keep, None] * np.concatenate([push, push])[keep])
+    weight = np.bincount(rows[keep], weights=w[keep], minlength=goal)
+    moving = weight > 0
+    total[moving] /= weight[moving, None]
+    return total
+
+
+def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
+                      K: np.ndarray, hook, config: RefineConfig) -> Refinement:
+    """Shift the approach waypoints of a predicted trajectory clear of the visible surface
+    (module docstring).
+
+    :param T_camera_E: (N, 4, 4) waypoints in the camera optical frame: approach, the goal at
+        N−2, the lift at N−1.
+    :param depth_m: (H, W) depth in metres of the frame the trajectory was predicted from
+        (0 / NaN / inf: no reading).
+    :param mask: (H, W) bool shoe mask used for the prediction.
+    :param K: (3, 3) intrinsics of these images.
+    :param hook: the ``ptpnet_core.hook.Hook``.
+    :raises GeometryError: on a malformed input.
+    """
+    T = np.asarray(T_camera_E, dtype=np.float64)
+    depth_m = np.asarray(depth_m)
+    mask = np.asarray(mask, dtype=bool)
+    K = np.asarray(K, dtype=np.float64)
+    _check_inputs(T, depth_m, mask, K)
+    n_way = len(T)
+    zeros = np.zeros((n_way, 3))
+
+    def unchanged(reason: str, before: float = 0.0, iterations: int = 0) -> Refinement:
+        return Refinement(T.copy(), zeros, before, before, iterations, False, reason)
+
+    if not config.enabled:
+        return unchanged("refinement disabled")
+    points = visible_points(depth_m, mask, K, config.max_points)
+    if len(points) < config.min_points:
+        return unchanged(f"only {len(points)} visible shoe points (< {config.min_points}): "
+                         "nothing to refine against")
+    up = T[-1, :3, 3] - T[-2, :3, 3]
+    if float(np.linalg.norm(up)) < 1e-3:
+        return unchanged("the lift waypoint is within 1 mm of the goal: no lift direction")
+    up /= np.linalg.norm(up)
+
+    from scipy.spatial import cKDTree
+
+    centres, radius = hook_spheres(hook, config)
+    reach = float(np.linalg.norm(centres, axis=1).max())
+    R_s, t_s, edge_s, frac_s = _approach_samples(T, reach, config.sample_step_m)
+    k = len(centres)
+    X0 = (np.einsum("mij,kj->mki", R_s, centres) + t_s[:, None]).reshape(-1, 3)
+    goal = n_way - 2
+    limit = radius + config.clearance_m
+    # Only spheres that the largest shift can bring within reach of the points' bounding box
+    # are followed (a sphere moves by a blend of two waypoints' shifts: at most max_shift_m).
+    pad = limit + config.max_shift_m
+    low, high = points.min(axis=0) - pad, points.max(axis=0) + pad
+    near = ((low <= X0) & (high >= X0)).all(axis=1)
+    if not near.any():
+        return unchanged("clear: the approach stays away from the visible surface")
+    edge = np.repeat(edge_s, k)[near]
+    frac = np.repeat(frac_s, k)[near]
+    X0 = X0[near]
+    tree = cKDTree(points)
+    wa, wb, ib = 1.0 - frac, frac, edge + 1
+    # Waypoints 0 … goal−1 move; the goal and the lift stay.
+    counts = ~((edge == goal - 1) & (frac > _GOAL_END_FRACTION))
+
+    def intrusion(shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sphere centres with waypoint i shifted by shift[i], their shortfall below the
+        clearance (0 when clear) and their nearest visible point."""
+        full = np.zeros((goal + 1, 3))
+        full[:goal] = shift
+        X = X0 + wa[:, None] * full[edge] + wb[:, None] * full[ib]
+        d, j = tree.query(X, distance_upper_bound=limit)
+        return X, np.where(np.isfinite(d), limit - d, 0.0), j
+
+    shift = np.zeros((goal, 3))
+    X, short, nearest = intrusion(shift)
+    before = float(short[counts].max(initial=0.0))
+    if before <= _DONE_M:
+        return unchanged("clear: the approach keeps its clearance from the visible surface")
+    best_score, best, best_round = before, shift.copy(), 0
+    rounds = 0
+    for rounds in range(1, config.iterations + 1):
+        bad = (short > 0) & counts
+        n = X[bad] - points[nearest[bad]]
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.where(length > 1e-9, n / np.maximum(length, 1e-12), up)
+        n = n + up * np.clip(config.up_bias - n @ up, 0.0, None)[:, None]
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        shift += config.gain * _waypoint_shifts(n * short[bad, None], edge[bad], wa[bad],
+                                                wb[bad], goal)
+        norm = np.linalg.norm(shift, axis=1, keepdims=True)
+        shift *= np.minimum(1.0, config.max_shift_m / np.maximum(norm, 1e-12))
+        X, short, nearest = intrusion(shift)
+        score = float(short[counts].max(initial=0.0))
+        if score < best_score - _DONE_M:
+            best_round = rounds
+        if score < best_score:
+            best_score, best = score, shift.copy()
+        if score <= _DONE_M or rounds - best_round >= _PATIENCE:
+            break
+    if best_score >= before:
+        return unchanged(f"no shift found that reduces the approach's {before * 1e3:.1f} mm "
+                         f"intrusion into the visible surface in {rounds} rounds",
+                         before, rounds)
+    shifts = zeros.copy()
+    shifts[:goal] = best
+    refined = T.copy()
+    refined[:, :3, 3] += shifts
+    state = "clear" if best_score <= _DONE_M else f"{best_score * 1e3:.1f} mm short still"
+    return Refinement(refined, shifts, before, best_score, rounds, True,
+                      f"approach moved up to {np.linalg.norm(best, axis=1).max() * 1e3:.1f} mm "
+                      f"off the visible surface ({before * 1e3:.1f} mm short of the "
+                      f"clearance before, {state})")

@@ -1,0 +1,176 @@
+"""The depth-guided clearance refinement (ptpnet_core.refine) against a visible wall."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from ptpnet_core import se3
+from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.hook import load_hook
+from ptpnet_core.paths import config_dir
+from ptpnet_core.refine import RefineConfig, refine_trajectory, visible_points
+
+W, H = 160, 120
+K = np.array([[150.0, 0.0, 80.0], [0.0, 150.0, 60.0], [0.0, 0.0, 1.0]])
+WALL_Z = 0.5
+# E's axes in the camera frame: the finger along camera x, the shaft up (camera -y), so that
+# the lift (along E's z) rises toward the top of the image.
+R_E = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def hook():
+    return load_hook()
+
+
+def wall(depth_z: float = WALL_Z) -> tuple[np.ndarray, np.ndarray]:
+    """A flat wall facing the camera at depth ``depth_z``, masked in the middle of the image."""
+    depth = np.full((H, W), depth_z, dtype=np.float32)
+    mask = np.zeros((H, W), dtype=bool)
+    mask[20:100, 30:130] = True
+    return depth, mask
+
+
+def trajectory(approach_z: float, goal_z: float = 0.44) -> np.ndarray:
+    """Seven approach waypoints sweeping across the wall at depth ``approach_z`` (E's origin),
+    the goal in front of it and the lift 0.2 m up."""
+    xs = np.linspace(-0.06, 0.06, 7)
+    positions = [[x, 0.0, approach_z] for x in xs]
+    positions.append([0.08, 0.0, goal_z])
+    positions.append([0.08, -0.2, goal_z])
+    return np.stack([se3.make_transform(R_E, p) for p in positions])
+
+
+def sphere_gaps(T: np.ndarray, points: np.ndarray, hook, config: RefineConfig,
+                step_m: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+    """Independently of the module: every collision sphere up to hook_height_m, along the
+    executed interpolation sampled at 1 mm, its gap to the nearest point minus the radius;
+    with the fraction of the approach each sample sits at on its edge and the edge index."""
+    centres, radius = hook.collision_spheres()
+    centres = centres[centres[:, 2] <= config.hook_height_m]
+    tree = cKDTree(points)
+    gaps, where = [], []
+    for i in range(len(T) - 2):
+        s = np.linspace(0.0, 1.0, 200)
+        poses = se3.interpolate_poses(T[i], T[i + 1], s)
+        X = np.einsum("mij,kj->mki", poses[:, :3, :3], centres) + poses[:, None, :3, 3]
+        d, _ = tree.query(X.reshape(-1, 3))
+        gaps.append(d.reshape(X.shape[:2]).min(axis=1) - radius)
+        where.append(np.stack([np.full(len(s), i), s], axis=1))
+    return np.concatenate(gaps), np.concatenate(where)
+
+
+def test_an_approach_through_a_visible_wall_is_pushed_clear_and_the_goal_stays(hook):
+    depth, mask = wall()
+    config = RefineConfig()
+    # The rod's centreline lies in E's x-z plane, here at one depth: every sphere sweeps 3 mm
+    # in front of the wall, 1 mm into it and 4 mm short of the 3 mm clearance.
+    T = trajectory(WALL_Z - 0.003)
+    points = visible_points(depth, mask, K, config.max_points)
+    gaps, _ = sphere_gaps(T, points, hook, config)
+    assert gaps.min() < -0.0009  # it does go into the wall
+    result = refine_trajectory(T, depth, mask, K, hook, config)
+    assert result.applied and "moved" in result.reason
+    assert result.intrusion_before_m == pytest.approx(
+        hook.rod_radius_m + config.clearance_m - 0.003, abs=5e-4)
+    assert result.intrusion_after_m <= 2e-4
+    # The goal and the lift are exactly as predicted, every rotation too; shifts are capped.
+    np.testing.assert_array_equal(result.trajectory[-2:], T[-2:])
+    np.testing.assert_array_equal(result.trajectory[:, :3, :3], T[:, :3, :3])
+    np.testing.assert_allclose(result.trajectory[:, :3, 3] - T[:, :3, 3], result.shifts_m)
+    assert np.linalg.norm(result.shifts_m, axis=1).max() <= config.max_shift_m + 1e-12
+    # Checked again at 1 mm along the executed interpolation with every sphere: the approach
+    # keeps the clearance (less the thinning of spheres and samples), except next to the goal.
+    gaps, where = sphere_gaps(result.trajectory, points, hook, config)
+    last = (where[:, 0] == len(T) - 3) & (where[:, 1] > 0.9)
+    assert gaps[~last].min() >= config.clearance_m - 0.0006
+    # The wall faces the camera: the approach was moved toward the camera and up (-y).
+    moved = result.shifts_m[:-2]
+    assert (moved[:, 2] < 0).all() and (moved[:, 1] <= 1e-12).all()
+
+
+def test_a_clear_approach_is_left_alone(hook):
+    depth, mask = wall()
+    T = trajectory(WALL_Z - 0.05)
+    result = refine_trajectory(T, depth, mask, K, hook, RefineConfig())
+    assert not result.applied and "clear" in result.reason
+    np.testing.assert_array_equal(result.trajectory, T)
+    assert result.intrusion_before_m == result.intrusion_after_m == 0.0
+    assert not result.shifts_m.any()
+
+
+def test_disabled_or_nothing_visible_changes_nothing(hook):
+    depth, mask = wall()
+    T = trajectory(WALL_Z - 0.003)
+    off = refine_trajectory(T, depth, mask, K, hook, RefineConfig(enabled=False))
+    assert not off.applied and off.reason == "refinement disabled"
+    np.testing.assert_array_equal(off.trajectory, T)
+    for bad_depth, bad_mask in ((depth, np.zeros_like(mask)),
+                                (np.full_like(depth, np.nan), mask),
+                                (np.zeros_like(depth), mask)):
+        result = refine_trajectory(T, bad_depth, bad_mask, K, hook, RefineConfig())
+        assert not result.applied and "visible shoe points" in result.reason
+        np.testing.assert_array_equal(result.trajectory, T)
+
+
+def test_the_refinement_never_makes_its_own_measure_worse(hook):
+    # Random approaches around the wall, some through it: what comes back is never more
+    # short of the clearance than what went in, and anything applied is strictly better.
+    depth, mask = wall()
+    rng = np.random.default_rng(3)
+    config = RefineConfig(iterations=5)
+    applied = 0
+    for _ in range(12):
+        T = trajectory(WALL_Z + rng.uniform(-0.012, 0.002))
+        T[:-2, :3, 3] += rng.normal(0.0, 0.01, (len(T) - 2, 3))
+        turns = Rotation.from_rotvec(rng.normal(0.0, 0.2, (len(T) - 2, 3))).as_matrix()
+        T[:-2, :3, :3] = turns @ R_E
+        result = refine_trajectory(T, depth, mask, K, hook, config)
+        assert result.intrusion_after_m <= result.intrusion_before_m
+        if result.applied:
+            applied += 1
+            assert result.intrusion_after_m < result.intrusion_before_m
+    assert applied >= 3
+
+
+def test_bad_inputs_are_named(hook):
+    depth, mask = wall()
+    T = trajectory(WALL_Z - 0.003)
+    config = RefineConfig()
+    nan = T.copy()
+    nan[3, 0, 3] = np.nan
+    with pytest.raises(GeometryError, match="NaN or inf"):
+        refine_trajectory(nan, depth, mask, K, hook, config)
+    with pytest.raises(GeometryError, match=r"\(N >= 3, 4, 4\)"):
+        refine_trajectory(T[:2], depth, mask, K, hook, config)
+    with pytest.raises(GeometryError, match="one \\(H, W\\) size"):
+        refine_trajectory(T, depth, mask[:, :-1], K, hook, config)
+    with pytest.raises(GeometryError, match="intrinsic"):
+        refine_trajectory(T, depth, mask, np.zeros((3, 3)), hook, config)
+    flat = T.copy()
+    flat[-1] = flat[-2]
+    result = refine_trajectory(flat, depth, mask, K, hook, config)
+    assert not result.applied and "no lift direction" in result.reason
+
+
+def test_config_is_checked_and_the_cell_and_the_evaluation_agree():
+    with pytest.raises(ConfigError, match=r"refine\.clearance_m must be in"):
+        RefineConfig(clearance_m=-0.001)
+    with pytest.raises(ConfigError, match=r"refine\.iterations must be an integer"):
+        RefineConfig(iterations=2.5)
+    with pytest.raises(ConfigError, match=r"refine\.enabled must be true or false"):
+        RefineConfig(enabled="yes")
+    with pytest.raises(ConfigError, match=r"unknown keys \['clearence_m'\]"):
+        RefineConfig.from_dict({"clearence_m": 0.003})
+    # The offline figures are only the cell's if both refine the same way.
+    evaluation = yaml.safe_load((config_dir() / "eval.yaml").read_text())["refine"]
+    cell = yaml.safe_load((config_dir() / "inference.yaml").read_text())
+    cell = cell["inference"]["ros__parameters"]["refine"]
+    assert RefineConfig.from_dict(evaluation) == RefineConfig.from_dict(cell)
+    assert asdict(RefineConfig.from_dict(cell)) == asdict(RefineConfig())
