@@ -38,3 +38,21 @@ mask_threshold: 0.5          # UNet probability above which a pixel is shoe
 max_reach_m: 3.0             # predicted waypoints beyond this from the camera are not executed
 judge_expert: true           # also judge the expert trajectory at each pose, as a reference
 device: cpu
+
+# Depth-guided clearance (ptpnet_core.refine; beyond the paper): before a prediction is
+# executed, its approach waypoints are pushed off the shoe surface the frame shows, as the
+# cell's inference node does (keep these equal to config/inference.yaml's refine: block; a test
+# checks). `ptpnet eval --no-refine` (or enabled: false) executes the network's waypoints as
+# they come, as the paper does.
+refine:
+  enabled: true
+  clearance_m: 0.003       # wanted gap between the hook's surface and a visible shoe point
+  max_shift_m: 0.03        # largest shift of one waypoint
+  iterations: 30           # push rounds at most
+  gain: 1.5                # a waypoint moves by this times the mean push it carries
+  up_bias: 0.5             # pushes are tilted to at least this cosine up the lift direction
+  sample_step_m: 0.003     # largest hook motion between two checked poses
+  hook_height_m: 0.12      # hook spheres up to this far above the catch point are checked
+  sphere_spacing_m: 0.004  # the hook's collision spheres, thinned to this spacing
+  max_points: 20000        # visible points kept at most
+  min_points: 50           # fewer visible points: no refinement

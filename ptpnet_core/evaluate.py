@@ -15,12 +15,13 @@ working band of 40–100 cm):
    (``calibration.yaml``'s ``T_base_camera``, W = base_link, the table top z = 0) with the
    D435 depth model;
 4. the UNet's mask (or the rendered ground-truth mask with ``gt_mask``) → PtPNet → 9 poses of
-   E in the camera frame → W by ``T_W_camera`` → ``judge.densify_waypoints`` →
-   ``judge.judge_pick``;
-5. the errors of the prediction against the expert's trajectory for the same shoe and pose
-   (the expert plan in S mapped by ``T_camera_shoe``): per waypoint, the translation distance
-   and the rotation angle; and, as a reference, the expert trajectory itself judged at the
-   same pose (``judge_expert``).
+   E in the camera frame → the depth-guided clearance refinement (``ptpnet_core.refine``,
+   as the cell's ``inference`` node does; ``refine.enabled: false`` leaves it out) → W by
+   ``T_W_camera`` → ``judge.densify_waypoints`` → ``judge.judge_pick``;
+5. the errors of the network's prediction (before the refinement) against the expert's
+   trajectory for the same shoe and pose (the expert plan in S mapped by ``T_camera_shoe``):
+   per waypoint, the translation distance and the rotation angle; and, as a reference, the
+   expert trajectory itself judged at the same pose (``judge_expert``).
 
 Expert trajectories come from the dataset's manifest where it has the shoe (the very plan the
 network was trained on), else they are planned with the dataset config's planner and the seed
@@ -32,7 +33,8 @@ The figures (:func:`summarise`): ``success_rate`` with its Wilson 95 % interval 
 trial whose prediction fails outright, e.g. an empty mask, counts as ``bad_input``),
 ``unet_iou`` (mean mask IoU against the rendered mask; None with ``gt_mask``),
 ``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
-trials), ``expert`` (the reference) and per-trial records.
+trials), ``expert`` (the reference), ``refinement`` (how many predictions the refinement
+moved, and by how much) and per-trial records.
 """
 
 from __future__ import annotations
@@ -41,13 +43,14 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
+from ptpnet_core.refine import RefineConfig
 
 SHOE_SETS = ("held-out", "train", "scans")
 #: z of the two-sided 95 % normal quantile.
@@ -155,6 +158,9 @@ class EvalConfig:
         (the trial is ``bad_input``): nothing in the cell is that far.
     :param judge_expert: also judge the expert trajectory at each trial's pose.
     :param device: ``"cpu"`` or ``"cuda"`` for the networks.
+    :param refine: the depth-guided clearance refinement applied to every prediction
+        (``ptpnet_core.refine``; a mapping in the YAML). ``enabled: false`` executes the
+        network's waypoints as they come, as the paper.
     :param base_dir: where the file names above are looked up (None: the config directory).
     :raises ConfigError: naming the bad field.
     """
@@ -179,6 +185,7 @@ class EvalConfig:
     max_reach_m: float = 3.0
     judge_expert: bool = True
     device: str = "cpu"
+    refine: RefineConfig = field(default_factory=RefineConfig)
     base_dir: str | None = None
 
     def __post_init__(self) -> None:
@@ -219,6 +226,8 @@ class EvalConfig:
         _num("max_reach_m", self.max_reach_m, 0.1, 100.0)
         if not isinstance(self.device, str) or not self.device:
             raise ConfigError(f"eval.device must be 'cpu' or 'cuda', got {self.device!r}")
+        if not isinstance(self.refine, RefineConfig):
+            object.__setattr__(self, "refine", RefineConfig.from_dict(self.refine))
 
     @classmethod
     def from_dict(cls, data: dict, base_dir: str | Path | None = None) -> EvalConfig:
@@ -453,20 +462,27 @@ def _shoe_entry(name: str, setup: EvalSetup) -> _ShoeCache:
 TrajectoryFn = Callable[[object, np.ndarray], np.ndarray]
 #: ``mask_fn(frame) -> (H, W) bool``: the segmenter under test.
 MaskFn = Callable[[object], np.ndarray]
+#: ``refine_fn(trajectory_cam, frame, mask) -> refine.Refinement``: what the cell does to a
+#: prediction before executing it.
+RefineFn = Callable[[np.ndarray, object, np.ndarray], object]
 
 
 def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: Sequence[str],
                n: int, seed: int, config: EvalConfig, setup: EvalSetup | None = None,
-               progress: bool = True) -> list[dict]:
+               progress: bool = True, refine_fn: RefineFn | None = None) -> list[dict]:
     """Run ``n`` trials (module docstring, 1–5) and return one record per trial.
 
     :param mask_fn: the segmenter, or None to use the rendered ground-truth mask.
+    :param refine_fn: applied to each prediction before it is executed (None: executed as
+        predicted); the errors are those of the prediction itself.
     :param seed: trial i draws everything from ``default_rng([seed, i])``.
     :returns: per trial: ``index``, ``shoe``, ``family``, ``T_W_shoe`` (4×4 list), ``depth_m``
         (of the shoe's origin in the camera frame), ``success``, ``outcome``, ``message``,
         ``iou`` (None without ``mask_fn``), ``translation_error_m`` and
         ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
-        ``expert_outcome`` (None when not judged).
+        ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
+        or a prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
+        ``max_shift_mm``).
     :raises ConfigError: for n < 1 or no shoes.
     """
     from tqdm import tqdm
@@ -508,18 +524,27 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         record = {"index": i, "shoe": name, "family": shoe.family,
                   "T_W_shoe": T_W_shoe.tolist(), "depth_m": float(frame.T_camera_shoe[2, 3]),
                   "iou": None, "translation_error_m": None, "rotation_error_rad": None,
-                  "expert_outcome": None}
+                  "expert_outcome": None, "refinement": None}
         mask = frame.mask
         if mask_fn is not None:
             mask = np.asarray(mask_fn(frame), dtype=bool)
             record["iou"] = float(mask_iou(mask, frame.mask))
         try:
             trajectory_cam = np.asarray(trajectory_fn(frame, mask), dtype=np.float64)
-            reach = float(np.linalg.norm(trajectory_cam[:, :3, 3], axis=1).max())
+            executed_cam = trajectory_cam
+            if refine_fn is not None:
+                refinement = refine_fn(trajectory_cam, frame, mask)
+                executed_cam = refinement.trajectory
+                record["refinement"] = {
+                    "applied": bool(refinement.applied),
+                    "intrusion_before_mm": 1e3 * refinement.intrusion_before_m,
+                    "intrusion_after_mm": 1e3 * refinement.intrusion_after_m,
+                    "max_shift_mm": 1e3 * refinement.max_shift_m}
+            reach = float(np.linalg.norm(executed_cam[:, :3, 3], axis=1).max())
             if reach > config.max_reach_m:
                 raise GeometryError(f"a predicted waypoint is {reach:.2f} m from the camera, "
                                     f"beyond max_reach_m {config.max_reach_m} m")
-            path_W = densify_waypoints(setup.T_W_camera @ trajectory_cam, setup.hook,
+            path_W = densify_waypoints(setup.T_W_camera @ executed_cam, setup.hook,
                                        setup.judge.max_step_m)
         except PtpnetError as exc:
             verdict_outcome, success, message = Outcome.BAD_INPUT.value, False, \
@@ -611,6 +636,17 @@ def summarise(records: list[dict]) -> dict:
                     len(judged)),
             "outcomes": {o.value: sum(r["expert_outcome"] == o.value for r in judged)
                          for o in Outcome}}
+    refined = [r["refinement"] for r in records if r.get("refinement") is not None]
+    figures["refinement"] = None
+    if refined:
+        moved = [r for r in refined if r["applied"]]
+        figures["refinement"] = {
+            "trials": len(refined),
+            "short_of_clearance": sum(r["intrusion_before_mm"] > 0 for r in refined),
+            "moved": len(moved),
+            "still_short": sum(r["intrusion_after_mm"] > 0.2 for r in refined),
+            "max_shift_mm_median": float(np.median([r["max_shift_mm"] for r in moved]))
+            if moved else None}
     figures["plans"] = {r["shoe"]: r["plan_status"] for r in records if "plan_status" in r}
     return figures
 
@@ -655,6 +691,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     :raises ConfigError: for a bad set, ``n`` or config.
     """
     from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
+    from ptpnet_core.refine import refine_trajectory
 
     started = time.perf_counter()
     config = load_eval_config() if config is None else config
@@ -677,8 +714,14 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
         return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
 
     setup = load_setup(config)
+
+    def refine_fn(trajectory_cam, frame, mask):
+        return refine_trajectory(trajectory_cam, frame.depth_m, mask, frame.camera.K,
+                                 setup.hook, config.refine)
+
     names = shoe_set(shoes, setup)
-    records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress)
+    records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress,
+                         refine_fn=refine_fn if config.refine.enabled else None)
     figures = summarise(records)
     for r in records:
         for key, scale, unit in (("translation_error_m", 1000.0, "mm"),
@@ -687,6 +730,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
             name = key.rsplit("_", 1)[0] + f"_{unit}"
             r[name] = None if values is None else [v * scale for v in values]
     figures.update(shoes=shoes, shoe_names=list(names), seed=seed, gt_mask=gt_mask,
+                   refine=config.refine.enabled,
                    models={"ptpnet": str(trajectory_file),
                            "unet": None if unet_file is None else str(unet_file)},
                    seconds=time.perf_counter() - started, trials=records)

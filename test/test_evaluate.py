@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -35,6 +35,7 @@ from ptpnet_core.evaluate import (
 from ptpnet_core.judge import Outcome
 from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
 from ptpnet_core.paths import config_dir
+from ptpnet_core.refine import Refinement
 from ptpnet_core.shoegen import make_shoe
 
 # ---------------------------------------------------------------------------------------------
@@ -230,6 +231,24 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     def gives_up(frame, mask):
         raise PtpnetError("mask is empty")
 
+    # A refinement stands between the prediction and the robot: the trial executes what it
+    # returns (here the oracle moved 10 cm: a miss), the errors stay the prediction's (zero).
+    def moves_away(T, frame, mask):
+        assert mask is frame.mask
+        moved = T.copy()
+        moved[:, :3, 3] += [0.1, 0.0, 0.0]
+        return Refinement(moved, np.tile([0.1, 0.0, 0.0], (len(T), 1)), 0.004, 0.0, 3, True,
+                          "moved")
+
+    records = run_trials(oracle, None, ["pump_000"], 2, 7, eval_config, setup, progress=False,
+                         refine_fn=moves_away)
+    figures = summarise(records)
+    assert figures["successes"] == 0 and figures["translation_error_mm"]["mean"] < 1e-6
+    assert records[0]["refinement"] == {"applied": True, "intrusion_before_mm": 4.0,
+                                        "intrusion_after_mm": 0.0, "max_shift_mm": 100.0}
+    assert figures["refinement"] == {"trials": 2, "short_of_clearance": 2, "moved": 2,
+                                     "still_short": 0, "max_shift_mm_median": 100.0}
+
     records = run_trials(gives_up, lambda f: np.zeros_like(f.mask), ["pump_000"], 1, 7,
                          eval_config, setup, progress=False)
     assert records[0]["outcome"] == Outcome.BAD_INPUT.value and records[0]["iou"] == 0.0
@@ -251,8 +270,10 @@ def test_evaluate_with_tiny_random_models(eval_config, tiny_models):
     figures = evaluate(tiny_models / "ptpnet", tiny_models / "unet", "held-out", n=2, seed=3,
                        config=eval_config, progress=False)
     for key in ("success_rate", "ci95", "n", "successes", "per_shoe", "per_family", "outcomes",
-                "unet_iou", "translation_error_mm", "rotation_error_deg", "expert", "trials"):
+                "unet_iou", "translation_error_mm", "rotation_error_deg", "expert", "trials",
+                "refinement"):
         assert key in figures, key
+    assert figures["refine"] and figures["refinement"]["trials"] == 2
     n = figures["n"]
     assert n == 2 and len(figures["trials"]) == 2
     assert figures["success_rate"] * n == figures["successes"]
@@ -284,6 +305,7 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     # A config outside the config folder, naming the cell's files by absolute paths.
     config = {k: v for k, v in vars(eval_config).items() if k != "base_dir"}
     config["table_size_m"] = list(config["table_size_m"])
+    config["refine"] = asdict(config["refine"])
     for key in ("camera", "calibration", "judge", "hook", "dataset_config"):
         config[key] = str(config_dir() / config[key])
     path = tmp_path / "eval.yaml"
@@ -293,6 +315,12 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     figures = json.loads(capsys.readouterr().out)
     assert figures["n"] == 2 and figures["gt_mask"] and figures["unet_iou"] is None
     assert list(figures["per_shoe"]) == ["pump_000"]
+    assert figures["refine"] and figures["refinement"]["trials"] == 2
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "1",
+                 "--gt-mask", "--config", str(path), "--no-refine", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert not figures["refine"] and figures["refinement"] is None
+    assert figures["trials"][0]["refinement"] is None
     assert main(["eval", "--model", str(tmp_path / "none"), "--n", "1", "--config",
                  str(path)]) == 2
     assert "no ptpnet model at" in capsys.readouterr().err

@@ -4,6 +4,7 @@ judged trial by trial (``ptpnet_core.evaluate``)."""
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from ptpnet_core.cli.output import print_json, print_table
@@ -28,6 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the trials (default 0)")
     p.add_argument("--gt-mask", action="store_true",
                    help="use the rendered ground-truth mask instead of the UNet")
+    p.add_argument("--no-refine", action="store_true",
+                   help="execute the network's waypoints as they come (the paper), without the "
+                        "depth-guided clearance refinement of config/eval.yaml's refine:")
     p.add_argument("--config", type=Path, default=None, metavar="YAML",
                    help="evaluation settings (default config/eval.yaml)")
     p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
@@ -50,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--n must be >= 1, got {args.n}")
     overrides = {"device": args.device} if args.device else {}
     config = load_eval_config(args.config, **overrides)
+    if args.no_refine:
+        config = replace(config, refine=replace(config.refine, enabled=False))
     unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
     figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
                        config=config, gt_mask=args.gt_mask)
@@ -67,6 +73,12 @@ def run(args: argparse.Namespace) -> int:
               f"{r['median']:.1f} deg median")
     if figures["unet_iou"] is not None:
         print(f"UNet IoU {figures['unet_iou']:.3f}")
+    refined = figures["refinement"]
+    if refined is not None:
+        print(f"refinement: {refined['short_of_clearance']} of {refined['trials']} predictions "
+              f"came closer than the clearance to the visible shoe, {refined['moved']} moved "
+              f"(median largest shift {refined['max_shift_mm_median'] or 0:.1f} mm), "
+              f"{refined['still_short']} still short")
     if figures["expert"] is not None:
         print(f"expert trajectory at the same poses: {_fmt_rate(figures['expert'])}")
     return 0
