@@ -12,3 +12,20 @@ inference:
     sync:
       slop_s: 0.0           # segmentation gives its outputs one stamp
       queue_size: 10
+    hook_config: ""         # empty: config/hook.yaml (the hook the refinement checks)
+    # Depth-guided clearance (ptpnet_core.refine; beyond the paper): the predicted approach
+    # waypoints are pushed off the shoe surface this frame's masked depth shows before the
+    # trajectory is published; the goal and the lift stay. enabled: false publishes the
+    # network's waypoints as they come. Keep equal to config/eval.yaml's refine: (a test checks).
+    refine:
+      enabled: true
+      clearance_m: 0.003
+      max_shift_m: 0.03
+      iterations: 30
+      gain: 1.5
+      up_bias: 0.5
+      sample_step_m: 0.003
+      hook_height_m: 0.12
+      sphere_spacing_m: 0.004
+      max_points: 20000
+      min_points: 50

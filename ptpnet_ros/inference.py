@@ -6,7 +6,13 @@ In:  ``/ptpnet/masked/gray``, ``/ptpnet/masked/depth``, ``/ptpnet/masked/camera_
 Out: ``/ptpnet/trajectory`` (``geometry_msgs/PoseArray``: N poses ``T_camera_E`` of the hook
      tool frame in the image's optical frame, stamp = the image's; latched),
      ``/ptpnet/trajectory_markers`` (the path as a line strip plus axes; latched),
-     ``/diagnostics`` every ``diagnostics_period_s``: latency, frames in/out/replaced, errors.
+     ``/diagnostics`` every ``diagnostics_period_s``: latency, frames in/out/replaced/refined,
+     errors.
+
+Before publishing, the depth-guided clearance refinement (``ptpnet_core.refine``, parameters
+``refine.*``) pushes the predicted approach waypoints off the shoe surface that this frame's
+masked depth shows; the goal and the lift waypoints stay as predicted. ``refine.enabled:
+false`` publishes the network's waypoints as they come, as the paper does.
 
 No backlog, ever: a frame that arrives while the network is busy replaces the one waiting in a
 one-slot mailbox (the replaced one is counted as dropped), and a worker thread runs the network
@@ -31,8 +37,10 @@ from visualization_msgs.msg import MarkerArray
 
 from ptpnet_core.camera import PinholeCamera
 from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import TrajectoryPredictor
+from ptpnet_core.refine import RefineConfig, refine_trajectory
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     ConversionError,
@@ -82,7 +90,11 @@ class InferenceConfig:
     log_period_s: float = field(default=2.0, metadata={
         "description": "shortest time between two log lines about one kind of problem, seconds",
         "range": (0.0, 3600.0)})
+    hook_config: str = field(default="", metadata={
+        "description": "hook YAML (ptpnet_core.hook) the refinement checks; empty: "
+                       "config/hook.yaml"})
     sync: SyncConfig = field(default_factory=lambda: SyncConfig(slop_s=0.0))
+    refine: RefineConfig = field(default_factory=RefineConfig)
 
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
@@ -136,6 +148,7 @@ class _Stats:
 
     received: int = 0
     processed: int = 0
+    refined: int = 0
     errors: int = 0
     latencies_ms: list[float] = field(default_factory=list)
     last_latency_ms: float = float("nan")
@@ -156,6 +169,7 @@ class InferenceNode(Node):
         path = resolve_model_path(self.config.model_path, "ptpnet_compact/model.pt")
         self.predictor = TrajectoryPredictor.from_checkpoint(path, self.config.device)
         self.training_camera = PinholeCamera.from_yaml(config_dir() / "camera.yaml")
+        self.hook = load_hook(self.config.hook_config or None)
         self.sync = ApproximateTimeSync(STREAMS, self.config.sync)
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
         self.mailbox = Mailbox()
@@ -208,6 +222,7 @@ class InferenceNode(Node):
             s = self.stats
             values = {
                 "frames_received": s.received, "frames_processed": s.processed,
+                "frames_refined": s.refined,
                 "frames_replaced": self.mailbox.replaced, "errors": s.errors,
                 "latency_last_ms": s.last_latency_ms, "age_last_ms": s.last_age_ms,
                 "latency_mean_ms": float(np.mean(window)) if window else float("nan"),
@@ -259,6 +274,11 @@ class InferenceNode(Node):
         mask = msg_to_image(group["mask"], ("mono8",)) > 0
         camera = self._check_camera(info, gray.shape)
         T_camera_E = self.predictor.predict(gray, depth_m, mask, camera.K)
+        refinement = refine_trajectory(T_camera_E, depth_m, mask, camera.K, self.hook,
+                                       self.config.refine)
+        if refinement.applied:
+            self.log.report("refined", f"refinement: {refinement.reason}", level="info")
+        T_camera_E = refinement.trajectory
         stamp = gray_msg.header.stamp
         frame_id = gray_msg.header.frame_id or DEFAULT_FRAME
         self.pub_trajectory.publish(matrices_to_pose_array(T_camera_E, frame_id, stamp))
@@ -269,6 +289,7 @@ class InferenceNode(Node):
         age_ns = self.get_clock().now().nanoseconds - stamp_to_ns(stamp)
         with self._stats_lock:
             self.stats.processed += 1
+            self.stats.refined += refinement.applied
             self.stats.last_latency_ms = latency_ms
             self.stats.last_age_ms = age_ns * 1e-6
             self.stats.latencies_ms.append(latency_ms)

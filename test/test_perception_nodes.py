@@ -34,10 +34,12 @@ from ptpnet_core.catalog import resolve_shoe
 from ptpnet_core.checkpoint import save_checkpoint
 from ptpnet_core.depth_model import DepthNoiseModel
 from ptpnet_core.errors import ConfigError
+from ptpnet_core.hook import load_hook
 from ptpnet_core.kinematics import load_calibration
 from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
+from ptpnet_core.refine import RefineConfig, refine_trajectory
 from ptpnet_core.render import SceneRenderer, random_scene, upright_pose
 from ptpnet_core.se3 import invert, is_rotation, make_transform, sample_uniform_rotations
 from ptpnet_ros import qos
@@ -450,7 +452,10 @@ def test_inference_publishes_the_predictors_trajectory_with_the_image_stamp(rig_
     assert is_rotation(T[:, :3, :3], 1e-9).all()
     gray = np.where(frame.mask, frame.gray, 0).astype(np.uint8)
     depth = np.where(frame.mask, frame.depth_m, 0).astype(np.float32)
-    expected = TrajectoryPredictor.from_checkpoint(path).predict(gray, depth, frame.mask)
+    predicted = TrajectoryPredictor.from_checkpoint(path).predict(gray, depth, frame.mask)
+    # What is published is the prediction after the node's clearance refinement.
+    expected = refine_trajectory(predicted, depth, frame.mask, frame.camera.K, load_hook(),
+                                 rig.node.config.refine).trajectory
     np.testing.assert_allclose(T, expected, atol=1e-6)
     assert all(same_stamp(m.header.stamp, stamp(0)) for m in probe.markers[0].markers)
     np.testing.assert_allclose([[p.x, p.y, p.z] for p in probe.markers[0].markers[0].points],
@@ -468,6 +473,61 @@ def test_inference_publishes_the_predictors_trajectory_with_the_image_stamp(rig_
     assert status.name == "inference: trajectory" and status.level == DiagnosticStatus.OK
     assert values["frames_received"] == "1" and values["frames_replaced"] == "0"
     assert float(values["latency_last_ms"]) > 0
+
+
+class FixedPredictor:
+    """Stands in for the network: always the same trajectory."""
+
+    def __init__(self, T) -> None:
+        self.T = T
+
+    def predict(self, gray, depth, mask, K=None):
+        return self.T.copy()
+
+
+def through_the_shoe(frame):
+    """A trajectory whose approach runs along the visible shoe surface 2 mm in front of it
+    (the hook 2 mm deep), then to a goal 5 cm in front of the shoe and a lift 0.2 m up the
+    image: the refinement must move it."""
+    from ptpnet_core.refine import visible_points
+
+    points = visible_points(frame.depth_m, frame.mask, frame.camera.K, 10**6)
+    left, right = points[np.argmin(points[:, 0])], points[np.argmax(points[:, 0])]
+    # E's finger along the camera's x, the shaft up the image (camera -y).
+    R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    path = [left + s * (right - left) for s in np.linspace(0.2, 0.8, 7)]
+    centre = points.mean(axis=0)
+    toward_camera, up = np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0])
+    path = [p + 0.002 * toward_camera for p in path]
+    goal = centre + (0.05 + centre[2] - points[:, 2].min()) * toward_camera
+    return np.stack([make_transform(R, p) for p in [*path, goal, goal + 0.2 * up]])
+
+
+def test_inference_refines_the_approach_off_the_visible_shoe_unless_disabled(rig_of, frame,
+                                                                             tmp_path):
+    from ptpnet_ros.inference import InferenceNode
+
+    T = through_the_shoe(frame)
+    depth = np.where(frame.mask, frame.depth_m, 0).astype(np.float32)
+    expected = refine_trajectory(T, depth, frame.mask, frame.camera.K, load_hook(),
+                                 RefineConfig())
+    assert expected.applied and expected.intrusion_before_m > 0.003
+    for enabled in (True, False):
+        rig = rig_of(InferenceNode, {"model_path": str(ptpnet_checkpoint(tmp_path / "p.pt")),
+                                     "refine.enabled": enabled, "log_period_s": 0.0})
+        rig.node.predictor = FixedPredictor(T)
+        probe = InferenceProbe(rig)
+        probe.send(frame, 0)
+        rig.spin_until(lambda probe=probe: probe.trajectories, "the trajectory")
+        published = pose_array_to_matrices(probe.trajectories[0])
+        if enabled:
+            np.testing.assert_allclose(published, expected.trajectory, atol=1e-6)
+            assert rig.node.stats.refined == 1
+            assert "approach moved up to" in rig.node.log.last["refined"]
+        else:
+            np.testing.assert_allclose(published, T, atol=1e-6)
+            assert rig.node.stats.refined == 0
+        rig.close()
 
 
 def test_inference_reports_an_empty_mask_and_carries_on(rig_of, frame, tmp_path):
