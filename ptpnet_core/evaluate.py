@@ -456,6 +456,32 @@ def _shoe_entry(name: str, setup: EvalSetup) -> _ShoeCache:
                       f"{plan.status}: {plan.reason}")
 
 
+def trial_frame(shoe, rng: np.random.Generator, config: EvalConfig,
+                setup: EvalSetup) -> tuple[np.ndarray, object]:
+    """Steps 2–3 of a trial: ``shoe`` placed at random in the view and its scene rendered.
+
+    :returns: ``T_W_shoe`` (4, 4) and the ``render.Frame``.
+    """
+    from ptpnet_core.render import SceneRenderer, random_scene
+
+    T_W_shoe = sample_placement(shoe.mesh.vertices, setup.camera, setup.T_W_camera, rng,
+                                config)
+    # The scene is built around the shoe (frame L: W moved to under the shoe's origin) so
+    # that the table and the distractors surround it wherever it stands.
+    T_W_L = se3.make_transform(np.eye(3), [T_W_shoe[0, 3], T_W_shoe[1, 3], 0.0])
+    T_L_shoe = se3.invert(T_W_L) @ T_W_shoe
+    T_camera_L = se3.invert(setup.T_W_camera) @ T_W_L
+    scene = random_scene(shoe, rng, T_W_shoe=T_L_shoe,
+                         distractors=int(rng.integers(config.max_distractors + 1)))
+    scene = replace(
+        scene, table_size_m=config.table_size_m,
+        table_resolution_m=config.table_resolution_m,
+        distractors=_unoccluding(scene.distractors, shoe.mesh.vertices, T_camera_L,
+                                 T_L_shoe, setup.camera))
+    frame = SceneRenderer(scene, setup.camera).render(T_camera_L, rng, setup.depth_noise)
+    return T_W_shoe, frame
+
+
 #: ``trajectory_fn(frame, mask) -> (N, 4, 4) T_camera_E``: the policy under test. It gets the
 #: rendered ``render.Frame`` (a real policy reads only ``gray`` and ``depth_m``) and the mask
 #: to use; it may raise ``PtpnetError`` to give up on a frame.
@@ -488,7 +514,6 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
     from tqdm import tqdm
 
     from ptpnet_core.judge import Outcome, densify_waypoints, judge_pick
-    from ptpnet_core.render import SceneRenderer, random_scene
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ConfigError(f"n must be an integer >= 1 trials, got {n!r}")
@@ -505,22 +530,7 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
             cache[name] = _shoe_entry(name, setup)
         entry = cache[name]
         shoe = entry.shoe
-        rng = np.random.default_rng([seed, i])
-        T_W_shoe = sample_placement(shoe.mesh.vertices, setup.camera, setup.T_W_camera, rng,
-                                    config)
-        # The scene is built around the shoe (frame L: W moved to under the shoe's origin) so
-        # that the table and the distractors surround it wherever it stands.
-        T_W_L = se3.make_transform(np.eye(3), [T_W_shoe[0, 3], T_W_shoe[1, 3], 0.0])
-        T_L_shoe = se3.invert(T_W_L) @ T_W_shoe
-        T_camera_L = se3.invert(setup.T_W_camera) @ T_W_L
-        scene = random_scene(shoe, rng, T_W_shoe=T_L_shoe,
-                             distractors=int(rng.integers(config.max_distractors + 1)))
-        scene = replace(
-            scene, table_size_m=config.table_size_m,
-            table_resolution_m=config.table_resolution_m,
-            distractors=_unoccluding(scene.distractors, shoe.mesh.vertices, T_camera_L,
-                                     T_L_shoe, setup.camera))
-        frame = SceneRenderer(scene, setup.camera).render(T_camera_L, rng, setup.depth_noise)
+        T_W_shoe, frame = trial_frame(shoe, np.random.default_rng([seed, i]), config, setup)
         record = {"index": i, "shoe": name, "family": shoe.family,
                   "T_W_shoe": T_W_shoe.tolist(), "depth_m": float(frame.T_camera_shoe[2, 3]),
                   "iou": None, "translation_error_m": None, "rotation_error_rad": None,

@@ -22,3 +22,16 @@ def test_bench_inference_reports_every_network_and_whole_frame_figure(monkeypatc
     assert out["speedup"] > 2
     assert str(out["threads"]) in out["by_threads"]
     assert out["compact_crop_input"] == [96, 96]
+
+
+def test_bench_refine_times_the_refinement_on_evaluation_frames(monkeypatch):
+    from ptpnet_core.benchmarks import refine
+
+    monkeypatch.setattr(refine, "REPEATS", 1)
+    out = refine.run(argparse.Namespace(n=3, seed=0))
+    assert out["n"] == 3 and 0 <= out["moved"] <= 3
+    assert math.isfinite(out["refine_ms"]) and 0 < out["refine_ms"] <= out["refine_p95_ms"]
+    assert out["predict_ms"] > 0
+    # The split figures cover the frames they name.
+    assert (out["refine_moved_ms"] is None) == (out["moved"] == 0)
+    assert (out["refine_unmoved_ms"] is None) == (out["moved"] == 3)

@@ -1,0 +1,79 @@
+"""``ptpnet bench refine``: the depth-guided clearance refinement's time per frame.
+
+Frames as ``ptpnet eval`` makes them (held-out shoes at random poses, the D435 model, the
+rendered mask), the shipped PtPNet's prediction for each, then ``refine.refine_trajectory``
+with ``config/eval.yaml``'s settings (the cell's): its wall time per frame, with the
+network's ``predict`` timed on the same frames in the same run for scale. Each frame is
+refined ``REPEATS`` times and its median kept; figures are medians and 95th percentiles over
+frames. The time depends on the frame: a prediction that keeps its clearance costs one
+nearest-point query, one that has to be pushed costs a query per round.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from ptpnet_core.paths import models_dir
+
+DEFAULT_N = 30
+REPEATS = 3
+
+
+def _median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times))
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Figures: ``refine_ms`` and ``refine_p95_ms`` over all frames, ``refine_unmoved_ms``
+    (frames it left as predicted: clear, or no shift found) and ``refine_moved_ms`` (frames
+    it moved; each None if there are none), ``moved`` (how many), ``predict_ms`` (the shipped
+    PtPNet on the same frames, 1 thread), ``n`` and ``threads``."""
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.evaluate import load_eval_config, load_setup, shoe_set, trial_frame
+    from ptpnet_core.predictor import TrajectoryPredictor
+    from ptpnet_core.refine import refine_trajectory
+
+    n = args.n or DEFAULT_N
+    config = load_eval_config()
+    setup = load_setup(config)
+    torch.set_num_threads(1)
+    predictor = TrajectoryPredictor.from_checkpoint(models_dir() / "ptpnet_compact" / "model.pt")
+
+    names = shoe_set("held-out", setup)
+    shoes = {}
+    refine_ms, predict_ms, moved = [], [], []
+    for i in range(n):
+        name = names[i % len(names)]
+        shoe = shoes.setdefault(name, resolve_shoe(name))
+        _, frame = trial_frame(shoe, np.random.default_rng([args.seed, i]), config, setup)
+        K = frame.camera.K
+        with torch.inference_mode():
+            T = predictor.predict(frame.gray, frame.depth_m, frame.mask, K)
+            predict_ms.append(_median_ms(
+                lambda f=frame, K=K: predictor.predict(f.gray, f.depth_m, f.mask, K), REPEATS))
+        result = refine_trajectory(T, frame.depth_m, frame.mask, K, setup.hook, config.refine)
+        moved.append(result.applied)
+        refine_ms.append(_median_ms(
+            lambda f=frame, T=T, K=K: refine_trajectory(T, f.depth_m, f.mask, K, setup.hook,
+                                                        config.refine), REPEATS))
+    refine = np.array(refine_ms)
+    moved = np.array(moved)
+    return {
+        "refine_ms": float(np.median(refine)),
+        "refine_p95_ms": float(np.percentile(refine, 95)),
+        "refine_unmoved_ms": float(np.median(refine[~moved])) if (~moved).any() else None,
+        "refine_moved_ms": float(np.median(refine[moved])) if moved.any() else None,
+        "moved": int(moved.sum()),
+        "predict_ms": float(np.median(predict_ms)),
+        "n": n,
+        "threads": 1,
+    }
