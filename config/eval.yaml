@@ -48,6 +48,7 @@ refine:
   enabled: true
   clearance_m: 0.003       # wanted gap between the hook's surface and a visible shoe point
   max_shift_m: 0.03        # largest shift of one waypoint
+  max_goal_shift_m: 0.01   # largest shift of the goal waypoint (the lift moves with it)
   iterations: 30           # push rounds at most
   gain: 1.5                # a waypoint moves by this times the mean push it carries
   up_bias: 0.5             # pushes are tilted to at least this cosine up the lift direction

@@ -15,12 +15,13 @@ inference:
     hook_config: ""         # empty: config/hook.yaml (the hook the refinement checks)
     # Depth-guided clearance (ptpnet_core.refine; beyond the paper): the predicted approach
     # waypoints are pushed off the shoe surface this frame's masked depth shows before the
-    # trajectory is published; the goal and the lift stay. enabled: false publishes the
-    # network's waypoints as they come. Keep equal to config/eval.yaml's refine: (a test checks).
+    # trajectory is published (the goal by at most 1 cm, the lift with it). enabled: false
+    # publishes the network's waypoints as they come. Keep equal to config/eval.yaml's refine: (a test checks).
     refine:
       enabled: true
       clearance_m: 0.003
       max_shift_m: 0.03
+      max_goal_shift_m: 0.01
       iterations: 30
       gain: 1.5
       up_bias: 0.5

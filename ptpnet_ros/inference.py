@@ -11,7 +11,7 @@ Out: ``/ptpnet/trajectory`` (``geometry_msgs/PoseArray``: N poses ``T_camera_E``
 
 Before publishing, the depth-guided clearance refinement (``ptpnet_core.refine``, parameters
 ``refine.*``) pushes the predicted approach waypoints off the shoe surface that this frame's
-masked depth shows; the goal and the lift waypoints stay as predicted. ``refine.enabled:
+masked depth shows (the goal by at most ``refine.max_goal_shift_m``). ``refine.enabled:
 false`` publishes the network's waypoints as they come, as the paper does.
 
 No backlog, ever: a frame that arrives while the network is busy replaces the one waiting in a

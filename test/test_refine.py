@@ -66,7 +66,7 @@ def sphere_gaps(T: np.ndarray, points: np.ndarray, hook, config: RefineConfig,
     return np.concatenate(gaps), np.concatenate(where)
 
 
-def test_an_approach_through_a_visible_wall_is_pushed_clear_and_the_goal_stays(hook):
+def test_an_approach_through_a_visible_wall_is_pushed_clear(hook):
     depth, mask = wall()
     config = RefineConfig()
     # The rod's centreline lies in E's x-z plane, here at one depth: every sphere sweeps 3 mm
@@ -80,11 +80,14 @@ def test_an_approach_through_a_visible_wall_is_pushed_clear_and_the_goal_stays(h
     assert result.intrusion_before_m == pytest.approx(
         hook.rod_radius_m + config.clearance_m - 0.003, abs=5e-4)
     assert result.intrusion_after_m <= 2e-4
-    # The goal and the lift are exactly as predicted, every rotation too; shifts are capped.
-    np.testing.assert_array_equal(result.trajectory[-2:], T[-2:])
+    # No waypoint turns; shifts are capped, the goal's more tightly, and the lift keeps its
+    # place above the goal.
     np.testing.assert_array_equal(result.trajectory[:, :3, :3], T[:, :3, :3])
     np.testing.assert_allclose(result.trajectory[:, :3, 3] - T[:, :3, 3], result.shifts_m)
-    assert np.linalg.norm(result.shifts_m, axis=1).max() <= config.max_shift_m + 1e-12
+    norms = np.linalg.norm(result.shifts_m, axis=1)
+    assert norms.max() <= config.max_shift_m + 1e-12
+    assert norms[-2] <= config.max_goal_shift_m + 1e-12
+    np.testing.assert_array_equal(result.shifts_m[-1], result.shifts_m[-2])
     # Checked again at 1 mm along the executed interpolation with every sphere: the approach
     # keeps the clearance (less the thinning of spheres and samples), except next to the goal.
     gaps, where = sphere_gaps(result.trajectory, points, hook, config)
@@ -93,6 +96,21 @@ def test_an_approach_through_a_visible_wall_is_pushed_clear_and_the_goal_stays(h
     # The wall faces the camera: the approach was moved toward the camera and up (-y).
     moved = result.shifts_m[:-2]
     assert (moved[:, 2] < 0).all() and (moved[:, 1] <= 1e-12).all()
+
+
+def test_the_goal_moves_out_of_the_surface_by_at_most_its_cap_or_not_at_all(hook):
+    depth, mask = wall()
+    # The goal itself 3 mm in front of the wall: 4 mm short of the clearance.
+    T = trajectory(WALL_Z - 0.003, goal_z=WALL_Z - 0.003)
+    config = RefineConfig()
+    moved = refine_trajectory(T, depth, mask, K, hook, config)
+    goal_shift = moved.shifts_m[-2]
+    assert 0.003 <= np.linalg.norm(goal_shift) <= config.max_goal_shift_m + 1e-12
+    assert goal_shift[2] < 0  # toward the camera, off the wall
+    np.testing.assert_array_equal(moved.shifts_m[-1], goal_shift)
+    fixed = refine_trajectory(T, depth, mask, K, hook, RefineConfig(max_goal_shift_m=0.0))
+    np.testing.assert_array_equal(fixed.trajectory[-2:], T[-2:])
+    assert fixed.applied and not fixed.shifts_m[-2:].any()
 
 
 def test_a_clear_approach_is_left_alone(hook):
