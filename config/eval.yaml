@@ -49,6 +49,7 @@ refine:
   clearance_m: 0.003       # wanted gap between the hook's surface and a visible shoe point
   max_shift_m: 0.03        # largest shift of one waypoint
   max_goal_shift_m: 0.01   # largest shift of the goal waypoint (the lift moves with it)
+  restart_offsets_m: [-0.01, 0.01]  # if pushes stall: start again from the approach moved this far up
   iterations: 30           # push rounds at most
   gain: 1.5                # a waypoint moves by this times the mean push it carries
   up_bias: 0.5             # pushes are tilted to at least this cosine up the lift direction

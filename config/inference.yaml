@@ -22,6 +22,7 @@ inference:
       clearance_m: 0.003
       max_shift_m: 0.03
       max_goal_shift_m: 0.01
+      restart_offsets_m: [-0.01, 0.01]
       iterations: 30
       gain: 1.5
       up_bias: 0.5

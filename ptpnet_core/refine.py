@@ -32,9 +32,15 @@ How (all in the camera frame of the frame):
    Letting the goal move a centimetre (it came within the clearance in a third of the
    failures) turned 77 of 100 held-out picks with the rendered mask into 82, and 66 into 72
    through the UNet (``ptpnet eval … --n 100 --seed 0``).
-4. Repeat up to ``iterations`` times; keep the shifts whose worst remaining intrusion is
-   smallest, and only if it is smaller than at the start (a refinement never makes the
-   network's answer worse by its own measure).
+4. Repeat up to ``iterations`` times, or until the worst shortfall has not improved for a few
+   rounds. If it is still short, start again from the approach moved along the lift
+   direction by each of ``restart_offsets_m`` (−1 and +1 cm): pushes that stall against one
+   side of a collar often clear it from the other. Keep the shifts whose worst remaining
+   intrusion is smallest over all starts, and only if it is smaller than the prediction's
+   own (a refinement never makes the network's answer worse by its own measure). The two
+   restarts cleared 8 of the 14 trials in 100 that stayed short and picked 87 instead of 82
+   with the rendered mask, 74 instead of 72 through the UNet (seed 1: 79 and 74 instead of
+   78 and 69).
 
 The depth only shows surfaces that face the camera: a penetration of a hidden wall is not seen
 and not fixed. Nothing here knows the shoe's model.
@@ -96,6 +102,10 @@ class RefineConfig:
     max_goal_shift_m: float = field(default=0.01, metadata={
         "description": "largest shift of the goal waypoint (the lift moves with it), metres; "
                        "0: the goal stays as predicted", "range": (0.0, 0.05)})
+    restart_offsets_m: tuple[float, ...] = field(default=(-0.01, 0.01), metadata={
+        "description": "where the pushes stall short of the clearance, they start again from "
+                       "the approach waypoints moved this far along the lift direction (one "
+                       "start each), metres", "range": (-0.05, 0.05)})
     max_points: int = field(default=20000, metadata={
         "description": "visible points kept at most (evenly strided)", "range": (100, 10**7)})
     min_points: int = field(default=50, metadata={
@@ -104,6 +114,19 @@ class RefineConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if str(f.type).startswith("tuple"):
+                low, high = f.metadata["range"]
+                try:
+                    values = tuple(float(v) for v in value)
+                except (TypeError, ValueError):
+                    raise ConfigError(f"refine.{f.name} must be a list of numbers, got "
+                                      f"{value!r}") from None
+                if len(values) > 8 or not all(math.isfinite(v) and low <= v <= high
+                                              for v in values):
+                    raise ConfigError(f"refine.{f.name} must hold at most 8 numbers in "
+                                      f"[{low}, {high}], got {value!r}")
+                object.__setattr__(self, f.name, values)
+                continue
             if f.type in ("bool", bool):
                 if not isinstance(value, bool):
                     raise ConfigError(f"refine.{f.name} must be true or false, got {value!r}")
@@ -317,26 +340,46 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     before = float(short[counts].max(initial=0.0))
     if before <= _DONE_M:
         return unchanged("clear: the approach keeps its clearance from the visible surface")
-    best_score, best, best_round = before, shift.copy(), 0
+    # Where the pushes from the predicted waypoints stall, they start again from the approach
+    # moved along the lift direction (the goal stays put for the start).
+    starts = [np.zeros((movable, 3))]
+    for offset in config.restart_offsets_m:
+        start = np.zeros((movable, 3))
+        start[:goal] = offset * up
+        starts.append(start)
+    best_score, best = before, np.zeros((movable, 3))
     rounds = 0
-    for rounds in range(1, config.iterations + 1):
-        bad = (short > 0) & pushes
-        n = X[bad] - points[nearest[bad]]
-        length = np.linalg.norm(n, axis=1, keepdims=True)
-        n = np.where(length > 1e-9, n / np.maximum(length, 1e-12), up)
-        n = n + up * np.clip(config.up_bias - n @ up, 0.0, None)[:, None]
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        shift += config.gain * _waypoint_shifts(n * short[bad, None], edge[bad], wa[bad],
-                                                wb[bad], movable)
-        norm = np.linalg.norm(shift, axis=1, keepdims=True)
-        shift *= np.minimum(1.0, caps / np.maximum(norm, 1e-12))
+    for start in starts:
+        shift = start.copy()
         X, short, nearest = intrusion(shift)
         score = float(short[counts].max(initial=0.0))
-        if score < best_score - _DONE_M:
-            best_round = rounds
+        run_best, best_round = score, 0
         if score < best_score:
             best_score, best = score, shift.copy()
-        if score <= _DONE_M or rounds - best_round >= _PATIENCE:
+        for r in range(1, config.iterations + 1):
+            if score <= _DONE_M:
+                break
+            rounds += 1
+            bad = (short > 0) & pushes
+            n = X[bad] - points[nearest[bad]]
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+            n = np.where(length > 1e-9, n / np.maximum(length, 1e-12), up)
+            n = n + up * np.clip(config.up_bias - n @ up, 0.0, None)[:, None]
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            shift += config.gain * _waypoint_shifts(n * short[bad, None], edge[bad], wa[bad],
+                                                    wb[bad], movable)
+            norm = np.linalg.norm(shift, axis=1, keepdims=True)
+            shift *= np.minimum(1.0, caps / np.maximum(norm, 1e-12))
+            X, short, nearest = intrusion(shift)
+            score = float(short[counts].max(initial=0.0))
+            if score < run_best - _DONE_M:
+                best_round = r
+            run_best = min(run_best, score)
+            if score < best_score:
+                best_score, best = score, shift.copy()
+            if score <= _DONE_M or r - best_round >= _PATIENCE:
+                break
+        if best_score <= _DONE_M:
             break
     if best_score >= before:
         return unchanged(f"no shift found that reduces the approach's {before * 1e3:.1f} mm "

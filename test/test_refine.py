@@ -184,6 +184,11 @@ def test_config_is_checked_and_the_cell_and_the_evaluation_agree():
         RefineConfig(iterations=2.5)
     with pytest.raises(ConfigError, match=r"refine\.enabled must be true or false"):
         RefineConfig(enabled="yes")
+    with pytest.raises(ConfigError, match=r"refine\.restart_offsets_m must hold at most 8"):
+        RefineConfig(restart_offsets_m=(0.01, 0.2))
+    with pytest.raises(ConfigError, match=r"refine\.restart_offsets_m must be a list"):
+        RefineConfig(restart_offsets_m=0.01)
+    assert RefineConfig.from_dict({"restart_offsets_m": [-0.01]}).restart_offsets_m == (-0.01,)
     with pytest.raises(ConfigError, match=r"unknown keys \['clearence_m'\]"):
         RefineConfig.from_dict({"clearence_m": 0.003})
     # The offline figures are only the cell's if both refine the same way.
