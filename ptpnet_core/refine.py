@@ -54,6 +54,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ptpnet_core import se3
+from ptpnet_core.camera import PinholeCamera
 from ptpnet_core.errors import ConfigError, GeometryError
 
 #: Fraction of the last approach edge, next to the fixed goal, whose intrusions are left alone.
@@ -207,10 +208,8 @@ def visible_points(depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray,
     if len(rows) > max_points:
         keep = np.linspace(0, len(rows) - 1, max_points).astype(np.int64)
         rows, cols = rows[keep], cols[keep]
-    z = depth[rows, cols]
-    x = (cols - K[0, 2]) / K[0, 0] * z
-    y = (rows - K[1, 2]) / K[1, 1] * z
-    return np.stack([x, y, z], axis=1)
+    camera = PinholeCamera.from_K(K, depth.shape[1], depth.shape[0])
+    return camera.backproject(np.stack([cols, rows], axis=1), depth[rows, cols])
 
 
 def hook_spheres(hook, config: RefineConfig) -> tuple[np.ndarray, float]:

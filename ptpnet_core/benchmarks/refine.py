@@ -53,7 +53,9 @@ def run(args: argparse.Namespace) -> dict:
     refine_ms, predict_ms, moved = [], [], []
     for i in range(n):
         name = names[i % len(names)]
-        shoe = shoes.setdefault(name, resolve_shoe(name))
+        if name not in shoes:
+            shoes[name] = resolve_shoe(name)
+        shoe = shoes[name]
         _, frame = trial_frame(shoe, np.random.default_rng([args.seed, i]), config, setup)
         K = frame.camera.K
         with torch.inference_mode():
