@@ -58,3 +58,27 @@ refine:
   sphere_spacing_m: 0.004  # the hook's collision spheres, thinned to this spacing
   max_points: 20000        # visible points kept at most
   min_points: 50           # fewer visible points: no refinement
+
+# Depth-guided mask completion (ptpnet_core.mask_completion; beyond the paper): the UNet picks
+# which blob standing out of the table plane is the shoe and the depth gives its outline where
+# the UNet lost it, as the cell's segmentation node does (keep these equal to
+# config/segmentation.yaml's completion: block; a test checks). `ptpnet eval --no-completion`
+# (or enabled: false) passes the UNet's mask on as it comes, as the paper does.
+completion:
+  enabled: true
+  min_height_m: 0.012        # pixels at least this far above the table plane can be shoe
+  max_height_m: 0.5          # ... and at most this far
+  smooth_px: 5               # box filter over the depth readings before the heights
+  min_valid_fraction: 0.2    # a pixel needs this fraction of its box with a reading
+  plane_points: 1000         # readings the table plane is fitted to (seeded sample)
+  plane_iterations: 100      # RANSAC hypotheses
+  plane_threshold_m: 0.01    # inlier distance
+  min_table_fraction: 0.3    # fewer readings on the plane: no table in view, no completion
+  min_unet_px: 5             # UNet mask pixels a blob needs to be the shoe
+  component_fraction: 1.0    # ... and this fraction of the top blob's count (1: that one only)
+  close_px: 2                # closing of the shoe's blob
+  invalid_grow_px: 2         # pixels without a reading this close join the blob
+  lost_fraction: 0.6         # a UNet mask under this fraction of the blob lost the shoe
+  near_px: 4                 # UNet pixels farther than this from the blob are dropped
+  erode_px: 1                # the blob eroded by this is added to a UNet mask that kept it
+  seed: 0                    # seed of the plane fit's sampling

@@ -14,7 +14,9 @@ working band of 40–100 cm):
    any that could hide part of the shoe are left out) rendered through the cell's camera
    (``calibration.yaml``'s ``T_base_camera``, W = base_link, the table top z = 0) with the
    D435 depth model;
-4. the UNet's mask (or the rendered ground-truth mask with ``gt_mask``) → PtPNet → 9 poses of
+4. the UNet's mask, completed from the depth (``ptpnet_core.mask_completion``, as the cell's
+   ``segmentation`` node does; ``completion.enabled: false`` leaves it out), or the rendered
+   ground-truth mask with ``gt_mask`` → PtPNet → 9 poses of
    E in the camera frame → the depth-guided clearance refinement (``ptpnet_core.refine``,
    as the cell's ``inference`` node does; ``refine.enabled: false`` leaves it out) → W by
    ``T_W_camera`` → ``judge.densify_waypoints`` → ``judge.judge_pick``;
@@ -31,7 +33,10 @@ within a run.
 The figures (:func:`summarise`): ``success_rate`` with its Wilson 95 % interval ``ci95``,
 ``n``, ``successes``, ``per_shoe``, ``per_family``, ``outcomes`` (counts per judge outcome; a
 trial whose prediction fails outright, e.g. an empty mask, counts as ``bad_input``),
-``unet_iou`` (mean mask IoU against the rendered mask; None with ``gt_mask``),
+``unet_iou`` (mean IoU of the UNet's own mask against the rendered mask; None with
+``gt_mask``), ``mask_iou`` (the same for the mask PtPNet got, after the completion),
+``mask_completion`` (in how many frames the completion applied, and replaced the UNet's
+outline),
 ``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
 trials), ``expert`` (the reference), ``refinement`` (how many predictions the refinement
 moved, and by how much) and per-trial records.
@@ -50,6 +55,7 @@ import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
+from ptpnet_core.mask_completion import CompletionConfig
 from ptpnet_core.refine import RefineConfig
 
 SHOE_SETS = ("held-out", "train", "scans")
@@ -161,6 +167,9 @@ class EvalConfig:
     :param refine: the depth-guided clearance refinement applied to every prediction
         (``ptpnet_core.refine``; a mapping in the YAML). ``enabled: false`` executes the
         network's waypoints as they come, as the paper.
+    :param completion: the depth-guided completion of the UNet's mask
+        (``ptpnet_core.mask_completion``; a mapping in the YAML), as the cell's
+        ``segmentation`` node does. ``enabled: false`` passes the UNet's mask on as it comes.
     :param base_dir: where the file names above are looked up (None: the config directory).
     :raises ConfigError: naming the bad field.
     """
@@ -186,6 +195,7 @@ class EvalConfig:
     judge_expert: bool = True
     device: str = "cpu"
     refine: RefineConfig = field(default_factory=RefineConfig)
+    completion: CompletionConfig = field(default_factory=CompletionConfig)
     base_dir: str | None = None
 
     def __post_init__(self) -> None:
@@ -228,6 +238,8 @@ class EvalConfig:
             raise ConfigError(f"eval.device must be 'cpu' or 'cuda', got {self.device!r}")
         if not isinstance(self.refine, RefineConfig):
             object.__setattr__(self, "refine", RefineConfig.from_dict(self.refine))
+        if not isinstance(self.completion, CompletionConfig):
+            object.__setattr__(self, "completion", CompletionConfig.from_dict(self.completion))
 
     @classmethod
     def from_dict(cls, data: dict, base_dir: str | Path | None = None) -> EvalConfig:
@@ -486,7 +498,8 @@ def trial_frame(shoe, rng: np.random.Generator, config: EvalConfig,
 #: rendered ``render.Frame`` (a real policy reads only ``gray`` and ``depth_m``) and the mask
 #: to use; it may raise ``PtpnetError`` to give up on a frame.
 TrajectoryFn = Callable[[object, np.ndarray], np.ndarray]
-#: ``mask_fn(frame) -> (H, W) bool``: the segmenter under test.
+#: ``mask_fn(frame) -> (H, W) bool``: the segmenter under test; or a
+#: ``mask_completion.Completion`` (its ``mask`` is used, its ``unet_mask`` scored too).
 MaskFn = Callable[[object], np.ndarray]
 #: ``refine_fn(trajectory_cam, frame, mask) -> refine.Refinement``: what the cell does to a
 #: prediction before executing it.
@@ -504,7 +517,10 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
     :param seed: trial i draws everything from ``default_rng([seed, i])``.
     :returns: per trial: ``index``, ``shoe``, ``family``, ``T_W_shoe`` (4×4 list), ``depth_m``
         (of the shoe's origin in the camera frame), ``success``, ``outcome``, ``message``,
-        ``iou`` (None without ``mask_fn``), ``translation_error_m`` and
+        ``iou`` (of the mask PtPNet got; None without ``mask_fn``), ``unet_iou`` (of the
+        UNet's own mask before any completion; absent without ``mask_fn``), ``completion``
+        (where ``mask_fn`` returns a ``Completion``: ``applied``, ``replaced``),
+        ``translation_error_m`` and
         ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
         ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
         or a prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
@@ -537,8 +553,15 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
                   "expert_outcome": None, "refinement": None}
         mask = frame.mask
         if mask_fn is not None:
-            mask = np.asarray(mask_fn(frame), dtype=bool)
+            segmented = mask_fn(frame)
+            if hasattr(segmented, "unet_mask"):
+                record["unet_iou"] = float(mask_iou(segmented.unet_mask, frame.mask))
+                record["completion"] = {"applied": bool(segmented.applied),
+                                        "replaced": bool(segmented.replaced)}
+                segmented = segmented.mask
+            mask = np.asarray(segmented, dtype=bool)
             record["iou"] = float(mask_iou(mask, frame.mask))
+            record.setdefault("unet_iou", record["iou"])
         try:
             trajectory_cam = np.asarray(trajectory_fn(frame, mask), dtype=np.float64)
             executed_cam = trajectory_cam
@@ -622,7 +645,15 @@ def summarise(records: list[dict]) -> dict:
     figures["outcomes"] = {o.value: sum(r["outcome"] == o.value for r in records)
                            for o in Outcome}
     ious = [r["iou"] for r in records if r["iou"] is not None]
-    figures["unet_iou"] = float(np.mean(ious)) if ious else None
+    figures["mask_iou"] = float(np.mean(ious)) if ious else None
+    unet_ious = [r["unet_iou"] for r in records if r.get("unet_iou") is not None]
+    figures["unet_iou"] = float(np.mean(unet_ious)) if unet_ious else None
+    completed = [r["completion"] for r in records if r.get("completion") is not None]
+    figures["mask_completion"] = None
+    if completed:
+        figures["mask_completion"] = {"trials": len(completed),
+                                 "applied": sum(c["applied"] for c in completed),
+                                 "replaced": sum(c["replaced"] for c in completed)}
     figures["translation_error_mm"] = _spread(
         [e for r in records if r["translation_error_m"] for e in r["translation_error_m"]],
         1000.0)
@@ -700,6 +731,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     :raises CheckpointError: if a model is missing or of the wrong kind.
     :raises ConfigError: for a bad set, ``n`` or config.
     """
+    from ptpnet_core.mask_completion import complete_mask
     from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
     from ptpnet_core.refine import refine_trajectory
 
@@ -718,7 +750,11 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
                                                   config.mask_threshold)
 
         def mask_fn(frame):
-            return segmenter.predict(frame.gray, frame.depth_m)
+            if not config.completion.enabled:
+                return segmenter.predict(frame.gray, frame.depth_m)
+            logits = segmenter.logits(frame.gray, frame.depth_m).numpy()
+            return complete_mask(logits, frame.depth_m, frame.camera.K, config.completion,
+                                 segmenter.logit_threshold)
 
     def trajectory_fn(frame, mask):
         return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
@@ -741,6 +777,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
             r[name] = None if values is None else [v * scale for v in values]
     figures.update(shoes=shoes, shoe_names=list(names), seed=seed, gt_mask=gt_mask,
                    refine=config.refine.enabled,
+                   completion=None if gt_mask else config.completion.enabled,
                    models={"ptpnet": str(trajectory_file),
                            "unet": None if unet_file is None else str(unet_file)},
                    seconds=time.perf_counter() - started, trials=records)

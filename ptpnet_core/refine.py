@@ -49,13 +49,14 @@ and not fixed. Nothing here knows the shoe's model.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.camera import PinholeCamera
-from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.errors import GeometryError
+from ptpnet_core.fieldcheck import check_ranged_fields, from_mapping
 
 #: Fraction of the last approach edge, next to the fixed goal, whose intrusions are left alone.
 _GOAL_END_FRACTION = 0.9
@@ -113,48 +114,12 @@ class RefineConfig:
         "description": "fewer visible points than this: no refinement", "range": (1, 10**6)})
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if str(f.type).startswith("tuple"):
-                low, high = f.metadata["range"]
-                try:
-                    values = tuple(float(v) for v in value)
-                except (TypeError, ValueError):
-                    raise ConfigError(f"refine.{f.name} must be a list of numbers, got "
-                                      f"{value!r}") from None
-                if len(values) > 8 or not all(math.isfinite(v) and low <= v <= high
-                                              for v in values):
-                    raise ConfigError(f"refine.{f.name} must hold at most 8 numbers in "
-                                      f"[{low}, {high}], got {value!r}")
-                object.__setattr__(self, f.name, values)
-                continue
-            if f.type in ("bool", bool):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"refine.{f.name} must be true or false, got {value!r}")
-                continue
-            low, high = f.metadata["range"]
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or (
-                    f.type in ("int", int) and not isinstance(value, int)):
-                kind = "an integer" if f.type in ("int", int) else "a number"
-                raise ConfigError(f"refine.{f.name} must be {kind} in [{low}, {high}], "
-                                  f"got {value!r}")
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ConfigError(f"refine.{f.name} must be in [{low}, {high}], got {value!r}")
-            if f.type in ("float", float):
-                object.__setattr__(self, f.name, float(value))
+        check_ranged_fields(self, "refine")
 
     @classmethod
     def from_dict(cls, data: dict | None) -> RefineConfig:
         """:raises ConfigError: on an unknown key or a bad value."""
-        data = {} if data is None else data
-        if not isinstance(data, dict):
-            raise ConfigError(f"refine config must be a mapping, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"refine config has unknown keys {unknown}; expected some of "
-                              f"{sorted(known)}")
-        return cls(**data)
+        return from_mapping(cls, data, "refine")
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,6 +8,12 @@ Out: ``/ptpnet/mask`` (mono8, 0/255), ``/ptpnet/masked/gray``, ``/ptpnet/masked/
 An empty mask (no shoe in view) is published, so that anyone watching ``/ptpnet/mask`` sees
 "no shoe" for that stamp, but the masked pair is not: the trajectory network has nothing to
 work on, and ``inference`` never sees a frame it must refuse.
+
+Before publishing, the depth-guided mask completion (``ptpnet_core.mask_completion``,
+parameters ``completion.*``; beyond the paper) lets the UNet choose which blob standing out of
+the table plane is the shoe and takes the blob's outline where the UNet lost it (far shoes).
+``completion.enabled:=false`` publishes the UNet's mask as it comes. A frame whose camera info
+does not describe a camera of the images' size is dropped with a log line.
 """
 
 from __future__ import annotations
@@ -20,11 +26,18 @@ import torch
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from ptpnet_core.errors import ConfigError
+from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.mask_completion import CompletionConfig, complete_mask
 from ptpnet_core.paths import models_dir
 from ptpnet_core.predictor import MaskPredictor
 from ptpnet_ros import qos
-from ptpnet_ros.conversions import copy_stamp, restamp_camera_info, stamp_to_ns
+from ptpnet_ros.conversions import (
+    ConversionError,
+    camera_info_to_camera,
+    copy_stamp,
+    restamp_camera_info,
+    stamp_to_ns,
+)
 from ptpnet_ros.image_conversion import ImageConversionError, image_to_msg, msg_to_image
 from ptpnet_ros.log_throttle import ThrottledLog
 from ptpnet_ros.params import declare_config
@@ -64,6 +77,7 @@ class SegmentationConfig:
                        "seconds",
         "range": (0.0, 3600.0)})
     sync: SyncConfig = field(default_factory=lambda: SyncConfig(slop_s=0.0))
+    completion: CompletionConfig = field(default_factory=CompletionConfig)
 
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
@@ -135,7 +149,25 @@ class SegmentationNode(Node):
             self.log.report("size", f"frame skipped: gray is {gray.shape} but depth "
                                     f"{depth_m.shape}", level="error")
             return
-        mask = self.predictor.predict(gray, depth_m)
+        try:
+            camera = camera_info_to_camera(info)
+            if (camera.height, camera.width) != gray.shape:
+                raise ConversionError(f"camera_info is {camera.height}x{camera.width} but the "
+                                      f"images are {gray.shape[0]}x{gray.shape[1]}")
+        except ConversionError as exc:
+            self.log.report("camera_info", f"frame skipped: {exc}", level="error")
+            return
+        logits = self.predictor.logits(gray, depth_m).numpy()
+        try:
+            completion = complete_mask(logits, depth_m, camera.K, self.config.completion,
+                                       self.predictor.logit_threshold)
+        except GeometryError as exc:
+            self.log.report("completion", f"frame skipped: {exc}", level="error")
+            return
+        mask = completion.mask
+        if completion.replaced:
+            self.log.report("completion", f"mask completion: {completion.reason}",
+                            level="info")
         stamp, frame_id = gray_msg.header.stamp, gray_msg.header.frame_id
         self.pub_mask.publish(image_to_msg(mask.astype(np.uint8) * np.uint8(255), "mono8",
                                            copy_stamp(stamp), frame_id))

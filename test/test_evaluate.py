@@ -33,6 +33,7 @@ from ptpnet_core.evaluate import (
     wilson_interval,
 )
 from ptpnet_core.judge import Outcome
+from ptpnet_core.mask_completion import Completion
 from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
 from ptpnet_core.paths import config_dir
 from ptpnet_core.refine import Refinement
@@ -254,6 +255,24 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     assert records[0]["outcome"] == Outcome.BAD_INPUT.value and records[0]["iou"] == 0.0
     assert "no trajectory to execute: mask is empty" in records[0]["message"]
 
+    # A completed mask: PtPNet gets (and the trial scores) the completion's mask, the UNet's
+    # own is scored beside it.
+    def completes(frame):
+        return Completion(frame.mask, np.zeros_like(frame.mask), True, True, None, "replaced")
+
+    def sees(frame, mask):
+        assert mask.sum() == frame.mask.sum()
+        return frame.T_camera_shoe @ expert_S
+
+    records = run_trials(sees, completes, ["pump_000"], 2, 7, eval_config, setup,
+                         progress=False)
+    figures = summarise(records)
+    assert [r["iou"] for r in records] == [1.0, 1.0]
+    assert [r["unet_iou"] for r in records] == [0.0, 0.0]
+    assert figures["mask_iou"] == 1.0 and figures["unet_iou"] == 0.0
+    assert figures["mask_completion"] == {"trials": 2, "applied": 2, "replaced": 2}
+    assert figures["success_rate"] == 1.0
+
 
 @pytest.fixture(scope="module")
 def tiny_models(tmp_path_factory):
@@ -274,6 +293,9 @@ def test_evaluate_with_tiny_random_models(eval_config, tiny_models):
                 "refinement"):
         assert key in figures, key
     assert figures["refine"] and figures["refinement"]["trials"] == 2
+    assert figures["completion"] and figures["mask_completion"]["trials"] == 2
+    assert all(0.0 <= t["unet_iou"] <= 1.0 and 0.0 <= t["iou"] <= 1.0
+               for t in figures["trials"])
     n = figures["n"]
     assert n == 2 and len(figures["trials"]) == 2
     assert figures["success_rate"] * n == figures["successes"]
@@ -306,6 +328,7 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     config = {k: v for k, v in vars(eval_config).items() if k != "base_dir"}
     config["table_size_m"] = list(config["table_size_m"])
     config["refine"] = asdict(config["refine"])
+    config["completion"] = asdict(config["completion"])
     for key in ("camera", "calibration", "judge", "hook", "dataset_config"):
         config[key] = str(config_dir() / config[key])
     path = tmp_path / "eval.yaml"
@@ -321,6 +344,12 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     figures = json.loads(capsys.readouterr().out)
     assert not figures["refine"] and figures["refinement"] is None
     assert figures["trials"][0]["refinement"] is None
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--unet",
+                 str(tiny_models / "unet"), "--shoes", "train", "--n", "1", "--config",
+                 str(path), "--no-completion", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["completion"] is False and figures["mask_completion"] is None
+    assert figures["unet_iou"] == figures["mask_iou"]
     assert main(["eval", "--model", str(tmp_path / "none"), "--n", "1", "--config",
                  str(path)]) == 2
     assert "no ptpnet model at" in capsys.readouterr().err

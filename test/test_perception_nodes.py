@@ -36,6 +36,7 @@ from ptpnet_core.depth_model import DepthNoiseModel
 from ptpnet_core.errors import ConfigError
 from ptpnet_core.hook import load_hook
 from ptpnet_core.kinematics import load_calibration
+from ptpnet_core.mask_completion import CompletionConfig, complete_mask
 from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
@@ -345,7 +346,8 @@ def test_segmentation_masks_with_the_networks_mask_and_keeps_the_stamp(rig_of, f
     # the random network's mask, so both the mask and the masking are non-trivial.
     logits = MaskPredictor.from_checkpoint(path).logits(frame.gray, frame.depth_m).numpy()
     threshold = float(1.0 / (1.0 + np.exp(-np.median(logits))))
-    rig = rig_of(SegmentationNode, {"model_path": str(path), "threshold": threshold})
+    rig = rig_of(SegmentationNode, {"model_path": str(path), "threshold": threshold,
+                                    "completion.enabled": False})
     probe = SegmentationProbe(rig)
     probe.send(frame, 0)
     rig.spin_until(lambda: len(probe.mask) == 1 and len(probe.info) == 1
@@ -367,7 +369,10 @@ def test_segmentation_masks_with_the_networks_mask_and_keeps_the_stamp(rig_of, f
 def test_segmentation_all_shoe_and_empty_mask(rig_of, frame, tmp_path):
     from ptpnet_ros.segmentation import SegmentationNode
 
-    rig = rig_of(SegmentationNode, {"model_path": str(unet_checkpoint(tmp_path / "a.pt", 10.0))})
+    # A UNet that calls every pixel shoe, passed on as it comes (the completion would keep
+    # only the pixels around the table's largest blob).
+    rig = rig_of(SegmentationNode, {"model_path": str(unet_checkpoint(tmp_path / "a.pt", 10.0)),
+                                    "completion.enabled": False})
     probe = SegmentationProbe(rig)
     probe.send(frame, 0)
     rig.spin_until(lambda: len(probe.info) == 1 and len(probe.gray) == 1
@@ -387,6 +392,54 @@ def test_segmentation_all_shoe_and_empty_mask(rig_of, frame, tmp_path):
     assert rig.node.empty_masks == 1 and rig.node.frames_out == 0
     assert "no shoe in view" in rig.node.log.last["empty_mask"]
     assert probe.gray == [] and probe.depth == [] and probe.info == []
+
+
+def test_segmentation_completes_the_mask_from_the_depth(rig_of, frame, tmp_path):
+    from ptpnet_ros.segmentation import SegmentationNode
+
+    # A UNet that sees only the top rows of the shoe: the completion gives the rest back.
+    path = unet_checkpoint(tmp_path / "unet.pt", seed=3)
+    rig = rig_of(SegmentationNode, {"model_path": str(path), "log_period_s": 0.0})
+    rows = np.nonzero(frame.mask.any(axis=1))[0]
+    seen = frame.mask & (np.arange(frame.mask.shape[0])[:, None] < rows[0] + 3)
+    logits = np.where(seen, 8.0, -8.0).astype(np.float32)
+
+    class TopRows:
+        logit_threshold = 0.0
+
+        def logits(self, gray, depth_m):
+            return torch.from_numpy(logits)
+
+    rig.node.predictor = TopRows()
+    probe = SegmentationProbe(rig)
+    probe.send(frame, 0)
+    rig.spin_until(lambda: len(probe.mask) == 1 and len(probe.gray) == 1, "the mask")
+    expected = complete_mask(logits, frame.depth_m, frame.camera.K, CompletionConfig())
+    assert expected.replaced
+    mask = msg_to_image(probe.mask[0]) == 255
+    np.testing.assert_array_equal(mask, expected.mask)
+    iou = (mask & frame.mask).sum() / (mask | frame.mask).sum()
+    assert iou > 0.7 > (seen.sum() / frame.mask.sum())
+    assert "depth's outline used" in rig.node.log.last["completion"]
+
+
+def test_segmentation_drops_a_frame_whose_camera_info_does_not_fit(rig_of, frame, tmp_path):
+    from ptpnet_ros.segmentation import SegmentationNode
+
+    rig = rig_of(SegmentationNode, {"model_path": str(unet_checkpoint(tmp_path / "u.pt", 5.0)),
+                                    "log_period_s": 0.0})
+    probe = SegmentationProbe(rig)
+    small = frame.camera.resized(40, 30)
+    for pub, msg in zip(probe.pubs, (
+            image_to_msg(frame.gray, "mono8", stamp(0), FRAME),
+            image_to_msg(frame.depth_m, "32FC1", stamp(0), FRAME),
+            camera_to_camera_info(small, FRAME, stamp(0))), strict=True):
+        pub.publish(msg)
+    rig.spin_until(lambda: "camera_info" in rig.node.log.last, "the camera_info log line")
+    assert "camera_info is 30x40 but the images are 60x80" in rig.node.log.last["camera_info"]
+    assert probe.mask == []
+    probe.send(frame, 1)  # still serving
+    rig.spin_until(lambda: len(probe.mask) == 1, "the next frame's mask")
 
 
 def test_segmentation_refuses_a_missing_model(ros_context, tmp_path):

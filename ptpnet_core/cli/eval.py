@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-refine", action="store_true",
                    help="execute the network's waypoints as they come (the paper), without the "
                         "depth-guided clearance refinement of config/eval.yaml's refine:")
+    p.add_argument("--no-completion", action="store_true",
+                   help="pass the UNet's mask on as it comes (the paper), without the "
+                        "depth-guided completion of config/eval.yaml's completion:")
     p.add_argument("--config", type=Path, default=None, metavar="YAML",
                    help="evaluation settings (default config/eval.yaml)")
     p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
@@ -56,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
     config = load_eval_config(args.config, **overrides)
     if args.no_refine:
         config = replace(config, refine=replace(config.refine, enabled=False))
+    if args.no_completion:
+        config = replace(config, completion=replace(config.completion, enabled=False))
     unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
     figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
                        config=config, gt_mask=args.gt_mask)
@@ -72,7 +77,12 @@ def run(args: argparse.Namespace) -> int:
               f"{t['median']:.1f} mm median; rotation {r['mean']:.1f} deg mean, "
               f"{r['median']:.1f} deg median")
     if figures["unet_iou"] is not None:
-        print(f"UNet IoU {figures['unet_iou']:.3f}")
+        print(f"UNet IoU {figures['unet_iou']:.3f}; the mask PtPNet got "
+              f"{figures['mask_iou']:.3f}")
+    completed = figures["mask_completion"]
+    if completed is not None and completed["applied"]:
+        print(f"mask completion: applied in {completed['applied']} of {completed['trials']} "
+              f"frames, the UNet's outline replaced in {completed['replaced']}")
     refined = figures["refinement"]
     if refined is not None:
         print(f"refinement: {refined['short_of_clearance']} of {refined['trials']} predictions "

@@ -1,0 +1,288 @@
+"""Depth-guided mask completion: the UNet picks the shoe, the depth draws its outline.
+
+Beyond the paper (which feeds its UNet's mask to PtPNet as it comes). The shipped UNet is small
+(122 k parameters at 120×160) and loses shoes far from the camera: on 100 held-out scenes its
+IoU is 0.948 with the shoe nearer than 0.70 m but 0.666 beyond 0.85 m, where a shoe is a few
+hundred pixels near the top of the image and the mask misses most of it. The depth of the same
+frame shows that shoe plainly: a blob standing out of the table plane. :func:`complete_mask`
+lets the UNet choose which blob is the shoe and takes the blob's outline where the UNet lost
+it, the way a tabletop pipeline (PCL's plane segmentation and Euclidean clustering, or the
+Isaac ROS / MoveIt perception demos) isolates objects on a table.
+
+How (all on the frame's pixels; nothing here knows the shoe's model):
+
+1. The table: a RANSAC plane through up to ``plane_points`` back-projected depth readings
+   (``plane_iterations`` hypotheses, inliers within ``plane_threshold_m``), refitted by least
+   squares to its inliers and oriented toward the camera. Fewer than ``min_table_fraction`` of
+   the points on it: no table in view, the UNet's mask is returned unchanged.
+2. The height of every pixel above that plane, from the depth box-filtered over
+   ``smooth_px`` × ``smooth_px`` readings (the D435's noise is ~8 mm at 0.9 m on a 320-pixel
+   image; the filter divides it by the box width). Pixels between ``min_height_m`` and
+   ``max_height_m`` above the table, opened once against speckle, split into 8-connected
+   components: the shoe, the distractors, the odd table edge.
+3. The shoe's components: those holding at least ``min_unet_px`` of the UNet's mask pixels
+   and ``component_fraction`` of the count of the component holding most. None: the UNet
+   sees no shoe, its mask is returned unchanged (an empty mask stays empty). The components
+   are closed by ``close_px``, their holes filled, and the pixels without a depth reading
+   within ``invalid_grow_px`` of them (the D435's band at depth jumps) joined to them: the
+   blob.
+4. The mask: where the UNet kept less than ``lost_fraction`` of the blob's area it lost the
+   shoe, and the mask is the blob plus the UNet's pixels within ``near_px`` of it; otherwise
+   the UNet's own outline is kept, its pixels farther than ``near_px`` from the blob are
+   dropped (a distractor it took for shoe) and the blob eroded by ``erode_px`` is added (what
+   it missed inside the shoe; the erosion keeps the filter's blur of the outline out).
+
+On 200 held-out scenes (``ptpnet eval … --n 100 --seed 0`` and ``--seed 1``) the UNet's own
+mask has IoU 0.902 on the mean (16 scenes under 0.8), the completed one 0.945 (1 under 0.8),
+and PtPNet picks 157 of the 200 instead of 148.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from ptpnet_core.camera import PinholeCamera
+from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.fieldcheck import check_ranged_fields, from_mapping
+
+#: 8-connectivity for the components.
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class CompletionConfig:
+    """Settings of :func:`complete_mask` (the cell's in ``config/segmentation.yaml``, the
+    evaluation's in ``config/eval.yaml``; metres and pixels).
+
+    :raises ConfigError: naming the field.
+    """
+
+    enabled: bool = field(default=True, metadata={
+        "description": "complete the UNet's mask from the depth's blobs above the table "
+                       "(false: the UNet's mask as it comes, as the paper)"})
+    min_height_m: float = field(default=0.012, metadata={
+        "description": "a pixel this far above the table plane or more can be shoe, metres",
+        "range": (0.001, 0.2)})
+    max_height_m: float = field(default=0.5, metadata={
+        "description": "... and at most this far, metres", "range": (0.01, 3.0)})
+    smooth_px: int = field(default=5, metadata={
+        "description": "box filter width over the depth readings before the heights, pixels",
+        "range": (1, 31)})
+    min_valid_fraction: float = field(default=0.2, metadata={
+        "description": "a pixel gets a height where at least this fraction of its box has a "
+                       "depth reading", "range": (0.01, 1.0)})
+    plane_points: int = field(default=1000, metadata={
+        "description": "depth readings the table plane is fitted to (a seeded random sample)",
+        "range": (10, 10**6)})
+    plane_iterations: int = field(default=100, metadata={
+        "description": "RANSAC hypotheses for the table plane", "range": (1, 10000)})
+    plane_threshold_m: float = field(default=0.01, metadata={
+        "description": "a reading within this distance of a plane is its inlier, metres",
+        "range": (0.0005, 0.1)})
+    min_table_fraction: float = field(default=0.3, metadata={
+        "description": "fewer of the readings than this on the plane: no table in view, no "
+                       "completion", "range": (0.0, 1.0)})
+    min_unet_px: int = field(default=5, metadata={
+        "description": "a component needs this many of the UNet's mask pixels to be shoe",
+        "range": (1, 10**6)})
+    component_fraction: float = field(default=1.0, metadata={
+        "description": "... and this fraction of the count of the component holding most "
+                       "(1: that component only)", "range": (0.0, 1.0)})
+    close_px: int = field(default=2, metadata={
+        "description": "morphological closing of the shoe's components, pixels",
+        "range": (0, 20)})
+    invalid_grow_px: int = field(default=2, metadata={
+        "description": "pixels without a depth reading this close to the shoe join it, pixels",
+        "range": (0, 20)})
+    lost_fraction: float = field(default=0.6, metadata={
+        "description": "a UNet mask smaller than this fraction of the blob lost the shoe: the "
+                       "blob's outline replaces it", "range": (0.0, 1.0)})
+    near_px: int = field(default=4, metadata={
+        "description": "UNet pixels farther than this from the blob are dropped, pixels",
+        "range": (0, 50)})
+    erode_px: int = field(default=1, metadata={
+        "description": "the blob eroded by this much is added to a UNet mask that kept the "
+                       "shoe, pixels", "range": (0, 20)})
+    seed: int = field(default=0, metadata={
+        "description": "seed of the plane fit's sampling (the same frame gives the same mask)",
+        "range": (0, 2**31 - 1)})
+
+    def __post_init__(self) -> None:
+        check_ranged_fields(self, "completion")
+        if self.max_height_m <= self.min_height_m:
+            raise ConfigError(f"completion.max_height_m ({self.max_height_m}) must exceed "
+                              f"min_height_m ({self.min_height_m})")
+
+    @classmethod
+    def from_dict(cls, data: dict | None) -> CompletionConfig:
+        """:raises ConfigError: on an unknown key or a bad value."""
+        return from_mapping(cls, data, "completion")
+
+
+@dataclass(frozen=True, eq=False)
+class Completion:
+    """What :func:`complete_mask` did.
+
+    :param mask: (H, W) bool, the mask to use (the UNet's when not ``applied``).
+    :param unet_mask: (H, W) bool, the UNet's own.
+    :param applied: whether the depth changed the mask's construction (a blob was found).
+    :param replaced: the UNet had lost the shoe and the blob's outline replaced its mask.
+    :param plane: (4,) the table plane (n, d) in the camera frame, n·p + d = height; None when
+        none was found.
+    :param reason: a sentence for the log.
+    """
+
+    mask: np.ndarray
+    unet_mask: np.ndarray
+    applied: bool
+    replaced: bool
+    plane: np.ndarray | None
+    reason: str
+
+
+def _check_inputs(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> None:
+    if depth_m.ndim != 2 or logits.shape != depth_m.shape:
+        raise GeometryError(f"logits {logits.shape} and depth {depth_m.shape} must be one "
+                            "(H, W) size")
+    if not np.isfinite(logits).all():
+        raise GeometryError("mask logits hold NaN or inf")
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise GeometryError(f"K must be a finite (3, 3) intrinsic matrix with positive focal "
+                            f"lengths, got {K.tolist()}")
+
+
+def fit_table_plane(points: np.ndarray, config: CompletionConfig,
+                    rng: np.random.Generator) -> tuple[np.ndarray, float] | None:
+    """RANSAC plane through (P, 3) camera-frame points, refitted to its inliers.
+
+    :returns: ``(n (4,), inlier fraction)`` with n·[p, 1] the signed distance, positive on the
+        camera's side; None with fewer than 3 points or no non-degenerate hypothesis.
+    """
+    if len(points) < 3:
+        return None
+    triples = points[rng.integers(0, len(points), size=(config.plane_iterations, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    norm = np.linalg.norm(normals, axis=1)
+    good = norm > 1e-12
+    if not good.any():
+        return None
+    normals = normals[good] / norm[good, None]
+    offsets = -np.einsum("ij,ij->i", normals, triples[good, 0])
+    inliers = np.abs(points @ normals.T + offsets) < config.plane_threshold_m
+    best = int(np.argmax(inliers.sum(axis=0)))
+    on_plane = points[inliers[:, best]]
+    if len(on_plane) >= 3:
+        centre = on_plane.mean(axis=0)
+        normal = np.linalg.svd(on_plane - centre, full_matrices=False)[2][2]
+        offset = -float(normal @ centre)
+    else:
+        normal, offset = normals[best], float(offsets[best])
+    if offset < 0:  # the camera (the origin) on the positive side: heights grow toward it
+        normal, offset = -normal, -offset
+    plane = np.append(normal, offset)
+    fraction = float(np.mean(np.abs(points @ normal + offset) < config.plane_threshold_m))
+    return plane, fraction
+
+
+def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
+    return ndimage.binary_dilation(mask, _EIGHT, iterations=px) if px > 0 else mask
+
+
+def _erode(mask: np.ndarray, px: int) -> np.ndarray:
+    # border_value 1: the image border is not an edge of the shoe.
+    return (ndimage.binary_erosion(mask, _EIGHT, iterations=px, border_value=1) if px > 0
+            else mask)
+
+
+def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
+                  config: CompletionConfig, logit_threshold: float = 0.0) -> Completion:
+    """Complete the UNet's mask from the depth (module docstring).
+
+    :param logits: (H, W) the UNet's mask logits at the depth's resolution.
+    :param depth_m: (H, W) depth in metres aligned to it; 0, NaN or inf = no reading.
+    :param K: (3, 3) intrinsics of the depth image.
+    :param logit_threshold: the UNet's mask is ``logits > logit_threshold``.
+    :raises GeometryError: on mismatched sizes, non-finite logits or a bad K.
+    """
+    logits = np.asarray(logits, dtype=np.float32)
+    depth = np.asarray(depth_m, dtype=np.float64)
+    K = np.asarray(K, dtype=np.float64)
+    _check_inputs(logits, depth, K)
+    unet = logits > logit_threshold
+
+    def unchanged(reason: str, plane=None) -> Completion:
+        return Completion(unet, unet, False, False, plane, reason)
+
+    if not config.enabled:
+        return unchanged("completion disabled")
+    valid = np.isfinite(depth) & (depth > 0)
+    readings = np.flatnonzero(valid)
+    if len(readings) < 3:
+        return unchanged("no depth readings")
+    height, width = depth.shape
+    camera = PinholeCamera.from_K(K, width, height)
+    rng = np.random.default_rng(config.seed)
+    pick = readings[rng.choice(len(readings), size=min(config.plane_points, len(readings)),
+                               replace=False)]
+    rows, cols = np.divmod(pick, width)
+    points = camera.backproject(np.stack([cols, rows], axis=1), depth.ravel()[pick])
+    fitted = fit_table_plane(points, config, rng)
+    if fitted is None or fitted[1] < config.min_table_fraction:
+        share = 0.0 if fitted is None else fitted[1]
+        return unchanged(f"no table plane in view ({share:.0%} of the readings on the best "
+                         f"plane, {config.min_table_fraction:.0%} needed)")
+    plane = fitted[0]
+
+    # Heights above the table from the box-filtered depth.
+    box = config.smooth_px
+    weight = ndimage.uniform_filter(valid.astype(np.float32), box, mode="constant")
+    summed = ndimage.uniform_filter(np.where(valid, depth, 0.0).astype(np.float32), box,
+                                    mode="constant")
+    known = weight >= config.min_valid_fraction
+    z = np.where(known, summed / np.maximum(weight, np.float32(1e-6)), np.float32(0.0))
+    u = np.arange(width, dtype=np.float32)
+    v = np.arange(height, dtype=np.float32)
+    # n·(z·ray) + d with ray = ((u − cx)/fx, (v − cy)/fy, 1).
+    slope = (plane[0] * (u[None, :] - camera.cx) / camera.fx
+             + plane[1] * (v[:, None] - camera.cy) / camera.fy + plane[2])
+    above = z * slope + plane[3]
+    candidates = known & (above >= config.min_height_m) & (above <= config.max_height_m)
+    candidates = ndimage.binary_opening(candidates, _EIGHT)
+    labels, count = ndimage.label(candidates, _EIGHT)
+    if count == 0:
+        return unchanged("nothing stands out of the table", plane)
+    votes = np.bincount(labels[unet], minlength=count + 1)[1:]
+    top = int(votes.max())
+    if top < config.min_unet_px:
+        return unchanged(f"the UNet sees no shoe on any of the {count} objects above the "
+                         "table", plane)
+    keep = np.flatnonzero(votes >= max(config.min_unet_px, config.component_fraction * top)) + 1
+    # The morphology runs on the kept components' bounding box, padded by how far it reaches.
+    pad = (config.close_px + config.invalid_grow_px + config.near_px + config.erode_px + 2)
+    boxes = [ndimage.find_objects(labels)[k - 1] for k in keep]
+    r0 = max(0, min(b[0].start for b in boxes) - pad)
+    r1 = min(height, max(b[0].stop for b in boxes) + pad)
+    c0 = max(0, min(b[1].start for b in boxes) - pad)
+    c1 = min(width, max(b[1].stop for b in boxes) + pad)
+    crop = (slice(r0, r1), slice(c0, c1))
+    blob = np.isin(labels[crop], keep)
+    if config.close_px > 0:
+        blob = _erode(_dilate(blob, config.close_px), config.close_px)
+    blob = ndimage.binary_fill_holes(blob)
+    blob |= _dilate(blob, config.invalid_grow_px) & ~valid[crop]
+    unet_crop = unet[crop]
+    near = _dilate(blob, config.near_px)
+    lost = unet.sum() < config.lost_fraction * blob.sum()
+    mask = np.zeros_like(unet)
+    if lost:
+        mask[crop] = blob | (unet_crop & near)
+        reason = (f"the UNet kept {unet.sum()} of the shoe's {blob.sum()} pixels above the "
+                  "table: the depth's outline used")
+    else:
+        mask[crop] = (unet_crop & near) | _erode(blob, config.erode_px)
+        reason = (f"{int((mask & ~unet).sum())} pixels added, {int((unet & ~mask).sum())} "
+                  "dropped by the depth")
+    return Completion(mask, unet, True, bool(lost), plane, reason)

@@ -1,0 +1,195 @@
+"""Depth-guided mask completion (ptpnet_core.mask_completion): a table seen from above at an
+angle, a shoe-sized block and a distractor on it, and UNet logits that lose or mistake parts."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+import yaml
+
+from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.mask_completion import CompletionConfig, complete_mask, fit_table_plane
+from ptpnet_core.paths import config_dir
+
+W, H = 320, 240
+K = np.array([[280.0, 0.0, 160.0], [0.0, 280.0, 120.0], [0.0, 0.0, 1.0]])
+# The table z = 0 seen by a camera 0.6 m above it, looking down 55° from the horizontal.
+TILT = np.radians(55.0)
+CAM_HEIGHT = 0.6
+
+
+def _rays() -> np.ndarray:
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+
+
+def _world_from_camera() -> tuple[np.ndarray, np.ndarray]:
+    """R (camera → world, world z up) and the camera centre."""
+    # Camera axes in the world: x right = world x; z forward tilted down; y down.
+    z = np.array([0.0, np.cos(TILT), -np.sin(TILT)])
+    x = np.array([1.0, 0.0, 0.0])
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=1), np.array([0.0, 0.0, CAM_HEIGHT])
+
+
+def scene(boxes: list[tuple[float, float, float, float, float]], sigma: float = 0.004,
+          seed: int = 0) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Depth (H, W) of the table with axis-aligned boxes (x0, x1, y0, y1, top) standing on it,
+    by ray casting, D435-like noise of ``sigma`` added; and each box's true pixel mask."""
+    R, c = _world_from_camera()
+    d = _rays() @ R.T  # ray directions in the world (for z = 1 in the camera)
+    t_table = np.where(d[..., 2] < 0, -c[2] / np.minimum(d[..., 2], -1e-9), np.inf)
+    depth = t_table.copy()
+    owners = np.full((H, W), -1)
+    for k, (x0, x1, y0, y1, top) in enumerate(boxes):
+        lo, hi = np.array([x0, y0, 0.0]), np.array([x1, y1, top])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t0 = (lo - c) / d
+            t1 = (hi - c) / d
+        near = np.nanmax(np.minimum(t0, t1), axis=-1)
+        far = np.nanmin(np.maximum(t0, t1), axis=-1)
+        hit = (near <= far) & (near > 0) & (near < depth)
+        depth[hit] = near[hit]
+        owners[hit] = k
+    rng = np.random.default_rng(seed)
+    noisy = depth + rng.normal(0.0, sigma, depth.shape)
+    noisy[~np.isfinite(depth)] = 0.0
+    return noisy.astype(np.float32), [owners == k for k in range(len(boxes))]
+
+
+SHOE = (-0.05, 0.05, 0.50, 0.75, 0.09)        # 10 × 25 cm, 9 cm tall, ~0.75 m away
+DISTRACTOR = (0.12, 0.20, 0.55, 0.63, 0.12)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max(1, (a | b).sum()))
+
+
+def logits_of(mask: np.ndarray, inside: float = 6.0, outside: float = -6.0) -> np.ndarray:
+    return np.where(mask, inside, outside).astype(np.float32)
+
+
+def test_a_shoe_the_unet_mostly_lost_gets_its_outline_back():
+    depth, (shoe, distractor) = scene([SHOE, DISTRACTOR])
+    rows = np.nonzero(shoe.any(axis=1))[0]
+    seen = shoe.copy()
+    seen[rows[0] + (rows[-1] - rows[0]) // 4:] = False  # the UNet keeps the top quarter only
+    assert iou(seen, shoe) < 0.4
+    result = complete_mask(logits_of(seen), depth, K, CompletionConfig())
+    assert result.applied and result.replaced
+    # All but the band below min_height_m; a little of the filter's blur around it.
+    assert (result.mask & shoe).sum() > 0.95 * shoe.sum()
+    assert iou(result.mask, shoe) > 0.8
+    assert not (result.mask & distractor).any()
+    np.testing.assert_array_equal(result.unet_mask, seen)
+    # The plane found is the table: the camera 0.6 m above it.
+    assert result.plane[3] == pytest.approx(CAM_HEIGHT, abs=0.01)
+
+
+def test_a_good_unet_mask_keeps_its_outline_and_loses_a_false_blob():
+    depth, (shoe, distractor) = scene([SHOE, DISTRACTOR])
+    # The UNet's own outline (one pixel short all round), a hole inside it and a false
+    # positive on the distractor.
+    from scipy import ndimage
+
+    unet = ndimage.binary_erosion(shoe)
+    centre = np.argwhere(shoe).mean(axis=0).astype(int)
+    unet[centre[0] - 4:centre[0] + 4, centre[1] - 4:centre[1] + 4] = False
+    unet |= ndimage.binary_erosion(distractor, iterations=6)
+    result = complete_mask(logits_of(unet), depth, K, CompletionConfig())
+    assert result.applied and not result.replaced
+    assert not (result.mask & distractor).any()
+    assert result.mask[centre[0] - 4:centre[0] + 4, centre[1] - 4:centre[1] + 4].all()
+    # Where the UNet had it right, its outline stands: every pixel it kept on the shoe stays.
+    assert (result.mask >= (unet & shoe)).all()
+    assert iou(result.mask, shoe) > iou(unet, shoe)
+
+
+def test_no_unet_evidence_leaves_an_empty_mask_empty():
+    depth, _ = scene([SHOE, DISTRACTOR])
+    result = complete_mask(np.full((H, W), -8.0, np.float32), depth, K, CompletionConfig())
+    assert not result.applied and not result.mask.any()
+    assert "sees no shoe" in result.reason
+
+
+def test_disabled_no_table_or_no_depth_change_nothing():
+    depth, (shoe,) = scene([SHOE])
+    seen = shoe.copy()
+    seen[::2] = False
+    logits = logits_of(seen)
+    for depth_in, config, why in (
+            (depth, CompletionConfig(enabled=False), "disabled"),
+            (np.zeros_like(depth), CompletionConfig(), "no depth readings"),
+            (np.full_like(depth, np.nan), CompletionConfig(), "no depth readings"),
+            # Readings scattered over a metre in depth: no plane holds 30 % of them.
+            (np.random.default_rng(1).uniform(0.3, 1.3, depth.shape).astype(np.float32),
+             CompletionConfig(), "no table plane")):
+        result = complete_mask(logits, depth_in, K, config)
+        assert not result.applied, why
+        np.testing.assert_array_equal(result.mask, seen)
+        assert why in result.reason
+
+
+def test_the_same_frame_gives_the_same_mask():
+    depth, (shoe, _) = scene([SHOE, DISTRACTOR])
+    logits = logits_of(shoe & (np.arange(W)[None, :] < 160))
+    a = complete_mask(logits, depth, K, CompletionConfig())
+    b = complete_mask(logits, depth, K, CompletionConfig())
+    np.testing.assert_array_equal(a.mask, b.mask)
+
+
+def test_plane_fit_recovers_a_noisy_plane_among_outliers():
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(-0.5, 0.5, (800, 2))
+    normal = np.array([0.0, -0.8, -0.6])
+    # n·p + d = 0 with d = 0.7 (the camera 0.7 m from the plane).
+    z = (-0.7 - normal[0] * xy[:, 0] - normal[1] * xy[:, 1]) / normal[2]
+    points = np.column_stack([xy, z]) + rng.normal(0, 0.002, (800, 3))
+    points = np.vstack([points, rng.uniform(-0.5, 1.5, (200, 3))])
+    plane, fraction = fit_table_plane(points, CompletionConfig(), rng)
+    assert abs(abs(plane[:3] @ normal) - 1.0) < 1e-3
+    assert plane[3] == pytest.approx(0.7, abs=0.005)
+    assert 0.75 < fraction < 0.85
+    assert fit_table_plane(points[:2], CompletionConfig(), rng) is None
+
+
+def test_bad_inputs_are_named():
+    depth, (shoe,) = scene([SHOE])
+    logits = logits_of(shoe)
+    with pytest.raises(GeometryError, match=r"one \(H, W\) size"):
+        complete_mask(logits[:, :-1], depth, K, CompletionConfig())
+    bad = logits.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(GeometryError, match="NaN or inf"):
+        complete_mask(bad, depth, K, CompletionConfig())
+    with pytest.raises(GeometryError, match="intrinsic matrix"):
+        complete_mask(logits, depth, np.zeros((3, 3)), CompletionConfig())
+    # inf depth counts as no reading, as 0 and NaN do.
+    with_inf = depth.copy()
+    with_inf[:40] = np.inf
+    assert complete_mask(logits, with_inf, K, CompletionConfig()).applied
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match=r"completion\.near_px must be an integer"):
+        CompletionConfig(near_px=1.5)
+    with pytest.raises(ConfigError, match=r"completion\.min_height_m must be in"):
+        CompletionConfig(min_height_m=-0.01)
+    with pytest.raises(ConfigError, match="must exceed min_height_m"):
+        CompletionConfig(min_height_m=0.1, max_height_m=0.05)
+    with pytest.raises(ConfigError, match="true or false"):
+        CompletionConfig(enabled="yes")
+    with pytest.raises(ConfigError, match="unknown keys"):
+        CompletionConfig.from_dict({"min_height": 0.01})
+    assert CompletionConfig.from_dict(None) == CompletionConfig()
+
+
+def test_the_cell_and_the_evaluation_complete_masks_alike():
+    evaluation = yaml.safe_load((config_dir() / "eval.yaml").read_text())["completion"]
+    cell = yaml.safe_load((config_dir() / "segmentation.yaml").read_text())
+    cell = cell["segmentation"]["ros__parameters"]["completion"]
+    assert evaluation == cell
+    assert CompletionConfig.from_dict(evaluation) == replace(CompletionConfig(), **evaluation)
+    assert asdict(CompletionConfig.from_dict(evaluation)) == asdict(CompletionConfig())
