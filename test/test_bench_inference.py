@@ -35,3 +35,13 @@ def test_bench_refine_times_the_refinement_on_evaluation_frames(monkeypatch):
     # The split figures cover the frames they name.
     assert (out["refine_moved_ms"] is None) == (out["moved"] == 0)
     assert (out["refine_unmoved_ms"] is None) == (out["moved"] == 3)
+
+
+def test_bench_completion_times_the_completion_on_evaluation_frames():
+    from ptpnet_core.benchmarks import completion
+
+    out = completion.run(argparse.Namespace(n=3, seed=0))
+    assert out["n"] == 3 and 0 <= out["replaced"] <= 3 and out["size"] == [240, 320]
+    assert math.isfinite(out["completion_ms"])
+    assert 0 < out["completion_ms"] <= out["completion_p95_ms"] and out["unet_ms"] > 0
+    assert 0.0 <= out["unet_iou"] <= 1.0 and 0.0 <= out["mask_iou"] <= 1.0
