@@ -588,6 +588,11 @@ class RigDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self._index)
 
+    def families(self) -> list[str]:
+        """The shoe family of every item, by index (no image is read)."""
+        names = [self.manifest.shoes[name]["family"] for name in self._shoes]
+        return [names[s] for s, _ in self._index]
+
     def set_epoch(self, epoch: int) -> None:
         """Use the augmentation draws of ``epoch``."""
         self.epoch = int(epoch)

@@ -129,6 +129,8 @@ class TrainConfig:
     :param loss: ``TrajectoryLossConfig`` (PtPNet) or ``SegmentationLossConfig`` (UNet).
     :param subset_fraction: fraction of the training views used, a seeded random subset fixed
         for the run (the paper's UNet: about 0.15).
+    :param family_repeat: ``{family: k}``: each training view of that family (after the subset)
+        is seen k times an epoch, to weight a family the network fits worst (None: once each).
     :param init_from: a checkpoint file, or a model folder holding ``model.pt``, whose weights
         start the run (fine-tuning; optimiser and step start afresh); its network must have
         the same layers as ``model`` (for the fully convolutional UNet the input size may
@@ -167,6 +169,7 @@ class TrainConfig:
     augment: object | None = None
     loss: TrajectoryLossConfig | SegmentationLossConfig | None = None
     subset_fraction: float = 1.0
+    family_repeat: dict | None = None
     init_from: str | None = None
     lr: float = 1e-4
     lr_milestones: tuple[int, ...] = ()
@@ -221,6 +224,16 @@ class TrainConfig:
             raise ConfigError(f"train.loss must be a {loss_cls.__name__} for kind {self.kind!r}, "
                               f"got {type(self.loss).__name__}")
         _number("subset_fraction", self.subset_fraction, 0.0, 1.0, low_open=True)
+        if self.family_repeat is not None:
+            if not isinstance(self.family_repeat, dict):
+                raise ConfigError(f"train.family_repeat must map families to repeat counts, "
+                                  f"got {self.family_repeat!r}")
+            for family, times in self.family_repeat.items():
+                if not isinstance(family, str):
+                    raise ConfigError(f"train.family_repeat keys must be family names, got "
+                                      f"{family!r}")
+                _integer(f"family_repeat[{family}]", times, 1)
+            object.__setattr__(self, "family_repeat", dict(self.family_repeat))
         if self.init_from is not None:
             if not isinstance(self.init_from, (str, os.PathLike)) or not str(self.init_from):
                 raise ConfigError(f"train.init_from must be a checkpoint path or null, got "
@@ -535,6 +548,17 @@ def _datasets(config: TrainConfig):
         k = max(1, round(config.subset_fraction * len(rig)))
         picked = np.random.default_rng([config.seed, 1]).choice(len(rig), k, replace=False)
         train_set = torch.utils.data.Subset(rig, sorted(int(i) for i in picked))
+    if config.family_repeat:
+        indices = (train_set.indices if isinstance(train_set, torch.utils.data.Subset)
+                   else range(len(rig)))
+        families = rig.families()
+        unknown = sorted(set(config.family_repeat) - set(families))
+        if unknown:
+            raise ConfigError(f"train.family_repeat names {unknown}, which the "
+                              f"{config.train_split!r} split of {config.dataset} does not hold")
+        repeated = [int(i) for i in indices
+                    for _ in range(config.family_repeat.get(families[i], 1))]
+        train_set = torch.utils.data.Subset(rig, repeated)
     if len(train_set) == 0:
         raise ConfigError(f"train.train_split {config.train_split!r} of {config.dataset} has no "
                           "views")

@@ -191,6 +191,30 @@ def test_unet_trains_on_a_seeded_subset(dataset_root, tmp_path):
     assert list(_rows(tmp_path)[0]) == list(CSV_COLUMNS["unet"])
 
 
+def test_family_repeat_weights_a_family_in_every_epoch(dataset_root, tmp_path):
+    from collections import Counter
+
+    from ptpnet_core.train import _datasets
+
+    plain, _, _ = _datasets(_config(dataset_root))
+    assert len(plain) == 8
+    repeated, (rig,), _ = _datasets(_config(dataset_root, family_repeat={"pump": 3}))
+    assert rig.families() == ["pump"] * 8
+    # Every view three times, none more; a subset is repeated after it is drawn.
+    assert Counter(Counter(repeated.indices).values()) == {3: 8}
+    subset, _, _ = _datasets(_config(dataset_root, subset_fraction=0.25,
+                                     family_repeat={"pump": 3}))
+    assert len(subset) == 6 and len(set(subset.indices)) == 2
+    summary = train(_config(dataset_root, family_repeat={"pump": 2}, max_steps=1), tmp_path)
+    assert summary["train_samples"] == 16
+    with pytest.raises(ConfigError, match=r"names \['boot'\], which the 'train' split"):
+        _datasets(_config(dataset_root, family_repeat={"boot": 3}))
+    with pytest.raises(ConfigError, match=r"train\.family_repeat\[pump\] must be an integer"):
+        _config(dataset_root, family_repeat={"pump": 0})
+    with pytest.raises(ConfigError, match="must map families to repeat counts"):
+        _config(dataset_root, family_repeat=["pump"])
+
+
 def _state(out):
     ckpt = load_checkpoint(out / "latest.pt")
     return ckpt, ckpt["extra"]["optimizer"]
