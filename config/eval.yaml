@@ -79,6 +79,7 @@ completion:
   close_px: 2                # closing of the shoe's blob
   invalid_grow_px: 2         # pixels without a reading this close join the blob
   lost_fraction: 0.6         # a UNet mask under this fraction of the blob lost the shoe
+  max_blob_fraction: 0.3     # a blob over this share of the image is no shoe: no completion
   near_px: 4                 # UNet pixels farther than this from the blob are dropped
   erode_px: 1                # the blob eroded by this is added to a UNet mask that kept it
   seed: 0                    # seed of the plane fit's sampling

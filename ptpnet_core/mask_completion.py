@@ -25,7 +25,8 @@ How (all on the frame's pixels; nothing here knows the shoe's model):
    sees no shoe, its mask is returned unchanged (an empty mask stays empty). The components
    are closed by ``close_px``, their holes filled, and the pixels without a depth reading
    within ``invalid_grow_px`` of them (the D435's band at depth jumps) joined to them: the
-   blob.
+   blob. A blob over ``max_blob_fraction`` of the image is no shoe (the plane found was a floor
+   under the table, say): the UNet's mask is returned unchanged.
 4. The mask: where the UNet kept less than ``lost_fraction`` of the blob's area it lost the
    shoe, and the mask is the blob plus the UNet's pixels within ``near_px`` of it; otherwise
    the UNet's own outline is kept, its pixels farther than ``near_px`` from the blob are
@@ -100,6 +101,9 @@ class CompletionConfig:
     lost_fraction: float = field(default=0.6, metadata={
         "description": "a UNet mask smaller than this fraction of the blob lost the shoe: the "
                        "blob's outline replaces it", "range": (0.0, 1.0)})
+    max_blob_fraction: float = field(default=0.3, metadata={
+        "description": "a shoe blob covering more of the image than this is not a shoe (the "
+                       "plane found was not the table): no completion", "range": (0.01, 1.0)})
     near_px: int = field(default=4, metadata={
         "description": "UNet pixels farther than this from the blob are dropped, pixels",
         "range": (0, 50)})
@@ -262,7 +266,8 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     keep = np.flatnonzero(votes >= max(config.min_unet_px, config.component_fraction * top)) + 1
     # The morphology runs on the kept components' bounding box, padded by how far it reaches.
     pad = (config.close_px + config.invalid_grow_px + config.near_px + config.erode_px + 2)
-    boxes = [ndimage.find_objects(labels)[k - 1] for k in keep]
+    objects = ndimage.find_objects(labels)
+    boxes = [objects[k - 1] for k in keep]
     r0 = max(0, min(b[0].start for b in boxes) - pad)
     r1 = min(height, max(b[0].stop for b in boxes) + pad)
     c0 = max(0, min(b[1].start for b in boxes) - pad)
@@ -273,6 +278,10 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
         blob = _erode(_dilate(blob, config.close_px), config.close_px)
     blob = ndimage.binary_fill_holes(blob)
     blob |= _dilate(blob, config.invalid_grow_px) & ~valid[crop]
+    if blob.sum() > config.max_blob_fraction * unet.size:
+        return unchanged(f"the object the UNet points at covers {blob.sum() / unet.size:.0%} "
+                         f"of the image (more than {config.max_blob_fraction:.0%}): not a shoe "
+                         "on the table", plane)
     unet_crop = unet[crop]
     near = _dilate(blob, config.near_px)
     lost = unet.sum() < config.lost_fraction * blob.sum()

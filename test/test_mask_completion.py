@@ -132,6 +132,20 @@ def test_disabled_no_table_or_no_depth_change_nothing():
         assert why in result.reason
 
 
+def test_an_object_too_big_for_a_shoe_is_not_taken_for_one():
+    # A slab 5 cm high filling most of the view (a plane fitted to the floor under a table
+    # looks like this): the UNet's few pixels on it are not completed to the whole slab.
+    depth, (slab,) = scene([(-0.4, 0.4, 0.4, 1.2, 0.05)])
+    assert 0.4 < slab.mean() < 0.5  # the floor still holds most readings
+    seen = np.zeros_like(slab)
+    rows = np.nonzero(slab.any(axis=1))[0]
+    seen[rows[0] + 20:rows[0] + 40, 140:180] = True
+    result = complete_mask(logits_of(seen), depth, K,
+                           replace(CompletionConfig(), min_table_fraction=0.05))
+    assert not result.applied and "not a shoe on the table" in result.reason
+    np.testing.assert_array_equal(result.mask, seen)
+
+
 def test_the_same_frame_gives_the_same_mask():
     depth, (shoe, _) = scene([SHOE, DISTRACTOR])
     logits = logits_of(shoe & (np.arange(W)[None, :] < 160))
