@@ -96,7 +96,7 @@ def _dist2_point_triangle(px, py, pz, t) -> float:
     return dx * dx + dy * dy + dz * dz
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _band_distances(tri, origin, h, dist2, tri_id, band):
     """Exact squared distances (metres²) at every node within ``band`` metres of a triangle's
     bounding box and plane; ``tri`` (F, 3, 3) non-degenerate triangles in metres."""
@@ -135,7 +135,7 @@ def _band_distances(tri, origin, h, dist2, tri_id, band):
                         tri_id[i, j, k] = f
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _far_distances(tri, origin, h, dist2, tri_id, seed_index, band):
     """Fill nodes beyond the band with the exact distance to the triangle of their nearest
     near-surface node (``seed_index`` (3, n0, n1, n2) from the Euclidean distance transform)."""
@@ -155,7 +155,7 @@ def _far_distances(tri, origin, h, dist2, tri_id, seed_index, band):
                     tri_id[i, j, k] = f
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sweep_distances(tri, origin, h, dist2, tri_id, band, forward):
     """One Gauss–Seidel sweep over the nodes beyond the band (in raster order, or reversed):
     each tries the triangles of its six neighbours and keeps the nearest, so a better triangle
@@ -213,7 +213,7 @@ def _edge_weight(pu, pv, iu, iv, ju, jv, sigma):
     return s * e, s > 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _column_votes(g, a, b, c, shape, inside_votes, valid_votes, raw_votes):
     """Ray parity along axis ``a`` for every grid column (b, c); ``g`` (F, 3, 3) triangles in
     grid coordinates. Adds 1 to ``raw_votes`` at nodes with odd parity, and for columns with an
@@ -310,7 +310,7 @@ def sample_trilinear(values, origin, h, x, y, z) -> float:
     return c0 * (1 - fz) + c1 * fz + extra
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _query(values, origin, h, points, out):
     for n in range(points.shape[0]):
         out[n] = sample_trilinear(values, origin, h, points[n, 0], points[n, 1], points[n, 2])

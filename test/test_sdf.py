@@ -459,3 +459,14 @@ def test_bad_input(grids):
         SignedDistanceGrid(np.zeros((1, 3, 3)), np.zeros(3), 0.002)
     with pytest.raises(GeometryError, match="voxel size must be a positive"):
         SignedDistanceGrid(np.zeros((2, 2, 2)), np.zeros(3), -1.0)
+
+
+def test_grid_kernels_release_the_gil():
+    # sim_arm builds a new shoe's grid on its judge thread while its 125 Hz control loop runs
+    # on the main thread: a kernel holding the GIL stalled /joint_states by 0.17 s a build
+    # (measured), and the streamer aborts a motion whose joint states go stale.
+    from ptpnet_core import sdf
+
+    for kernel in (sdf._band_distances, sdf._far_distances, sdf._sweep_distances,
+                   sdf._column_votes, sdf._query):
+        assert kernel.targetoptions.get("nogil") is True, kernel.__name__
