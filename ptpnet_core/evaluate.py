@@ -55,7 +55,7 @@ import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
-from ptpnet_core.mask_completion import CompletionConfig
+from ptpnet_core.mask_completion import Completion, CompletionConfig
 from ptpnet_core.refine import RefineConfig
 
 SHOE_SETS = ("held-out", "train", "scans")
@@ -554,7 +554,7 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         mask = frame.mask
         if mask_fn is not None:
             segmented = mask_fn(frame)
-            if hasattr(segmented, "unet_mask"):
+            if isinstance(segmented, Completion):
                 record["unet_iou"] = float(mask_iou(segmented.unet_mask, frame.mask))
                 record["completion"] = {"applied": bool(segmented.applied),
                                         "replaced": bool(segmented.replaced)}

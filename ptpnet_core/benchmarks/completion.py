@@ -16,7 +16,7 @@ import argparse
 import numpy as np
 import torch
 
-from ptpnet_core.benchmarks.refine import REPEATS, _median_ms
+from ptpnet_core.benchmarks.refine import REPEATS, _median_ms, evaluation_frames
 from ptpnet_core.paths import models_dir
 
 DEFAULT_N = 30
@@ -27,8 +27,7 @@ def run(args: argparse.Namespace) -> dict:
     shipped UNet on the same frames, 1 thread), ``unet_iou`` and ``mask_iou`` (means over the
     frames), ``replaced`` (frames where the blob's outline replaced the UNet's), ``n``,
     ``size`` (H, W) and ``threads``."""
-    from ptpnet_core.catalog import resolve_shoe
-    from ptpnet_core.evaluate import load_eval_config, load_setup, mask_iou, shoe_set, trial_frame
+    from ptpnet_core.evaluate import load_eval_config, load_setup, mask_iou
     from ptpnet_core.mask_completion import complete_mask
     from ptpnet_core.predictor import MaskPredictor
 
@@ -37,14 +36,8 @@ def run(args: argparse.Namespace) -> dict:
     setup = load_setup(config)
     torch.set_num_threads(1)
     segmenter = MaskPredictor.from_checkpoint(models_dir() / "unet" / "model.pt")
-    names = shoe_set("held-out", setup)
-    shoes = {}
     completion_ms, unet_ms, unet_iou, mask_iou_, replaced = [], [], [], [], 0
-    for i in range(n):
-        name = names[i % len(names)]
-        if name not in shoes:
-            shoes[name] = resolve_shoe(name)
-        _, frame = trial_frame(shoes[name], np.random.default_rng([args.seed, i]), config, setup)
+    for frame in evaluation_frames(config, setup, n, args.seed):
         K = frame.camera.K
         logits = segmenter.logits(frame.gray, frame.depth_m).numpy()
         unet_ms.append(_median_ms(lambda f=frame: segmenter.logits(f.gray, f.depth_m), REPEATS))

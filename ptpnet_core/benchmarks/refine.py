@@ -32,13 +32,27 @@ def _median_ms(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
+def evaluation_frames(config, setup, n: int, seed: int):
+    """The first ``n`` trial frames ``ptpnet eval --shoes held-out --seed seed`` renders (each
+    shoe loaded once), one at a time."""
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.evaluate import shoe_set, trial_frame
+
+    names = shoe_set("held-out", setup)
+    shoes = {}
+    for i in range(n):
+        name = names[i % len(names)]
+        if name not in shoes:
+            shoes[name] = resolve_shoe(name)
+        yield trial_frame(shoes[name], np.random.default_rng([seed, i]), config, setup)[1]
+
+
 def run(args: argparse.Namespace) -> dict:
     """Figures: ``refine_ms`` and ``refine_p95_ms`` over all frames, ``refine_unmoved_ms``
     (frames it left as predicted: clear, or no shift found) and ``refine_moved_ms`` (frames
     it moved; each None if there are none), ``moved`` (how many), ``predict_ms`` (the shipped
     PtPNet on the same frames, 1 thread), ``n`` and ``threads``."""
-    from ptpnet_core.catalog import resolve_shoe
-    from ptpnet_core.evaluate import load_eval_config, load_setup, shoe_set, trial_frame
+    from ptpnet_core.evaluate import load_eval_config, load_setup
     from ptpnet_core.predictor import TrajectoryPredictor
     from ptpnet_core.refine import refine_trajectory
 
@@ -48,15 +62,8 @@ def run(args: argparse.Namespace) -> dict:
     torch.set_num_threads(1)
     predictor = TrajectoryPredictor.from_checkpoint(models_dir() / "ptpnet_compact" / "model.pt")
 
-    names = shoe_set("held-out", setup)
-    shoes = {}
     refine_ms, predict_ms, moved = [], [], []
-    for i in range(n):
-        name = names[i % len(names)]
-        if name not in shoes:
-            shoes[name] = resolve_shoe(name)
-        shoe = shoes[name]
-        _, frame = trial_frame(shoe, np.random.default_rng([args.seed, i]), config, setup)
+    for frame in evaluation_frames(config, setup, n, args.seed):
         K = frame.camera.K
         with torch.inference_mode():
             T = predictor.predict(frame.gray, frame.depth_m, frame.mask, K)
