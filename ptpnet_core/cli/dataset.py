@@ -26,6 +26,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                       help="write into a directory that already holds a dataset")
     make.add_argument("--json", action="store_true", help="print the summary as JSON")
     make.set_defaults(func=run_make)
+    relabel = verbs.add_parser(
+        "relabel", help="a copy of a dataset with a consistent expert",
+        description="Plan more expert trajectories per shoe and keep, for each, the one "
+                    "nearest its family's consensus (ptpnet_core/consistent.py); the images "
+                    "are the source's files (hard links where possible).")
+    relabel.add_argument("source", type=Path, metavar="DIR", help="a dataset directory")
+    relabel.add_argument("--out", type=Path, required=True, metavar="DIR",
+                         help="the new dataset's directory")
+    relabel.add_argument("--candidates", type=int, default=None, metavar="K",
+                         help="plans per shoe to choose from, its own included (default 6)")
+    relabel.add_argument("--workers", type=int, default=1, metavar="N",
+                         help="processes planning in parallel (default 1)")
+    relabel.add_argument("--overwrite", action="store_true",
+                         help="write into a directory that already holds a dataset")
+    relabel.add_argument("--json", action="store_true", help="print the summary as JSON")
+    relabel.set_defaults(func=run_relabel)
     info = verbs.add_parser("info", help="counts per split and family, failures, size on disk")
     info.add_argument("root", type=Path, metavar="DIR", help="a dataset directory")
     info.add_argument("--json", action="store_true", help="print as JSON")
@@ -69,6 +85,26 @@ def run_make(args: argparse.Namespace) -> int:
     else:
         _print_info(info)
         print(f"generated in {info['seconds']:.1f} s")
+    return 0
+
+
+def run_relabel(args: argparse.Namespace) -> int:
+    from ptpnet_core.cli.output import print_json, print_table
+    from ptpnet_core.consistent import ConsistencyConfig, relabel_dataset
+
+    config = ConsistencyConfig() if args.candidates is None else ConsistencyConfig(
+        candidates=args.candidates)
+    summary = relabel_dataset(args.source, args.out, config, workers=args.workers,
+                              overwrite=args.overwrite)
+    if args.json:
+        print_json(summary)
+        return 0
+    print(f"{args.out}: {summary['changed']} of {summary['shoes']} shoes now use another of "
+          f"their plans ({summary['rounds']} rounds)")
+    print_table([{"family": f, "before_mm": " ".join(f"{v:.0f}" for v in s["before_mm"]),
+                  "after_mm": " ".join(f"{v:.0f}" for v in s["after_mm"])}
+                 for f, s in summary["spread_per_waypoint"].items()],
+                ["family", "before_mm", "after_mm"])
     return 0
 
 
