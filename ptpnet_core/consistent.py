@@ -190,24 +190,6 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         shutil.copy2(src, dst)
 
 
-def _view_trajectories(record: dict, poses: dict, W_S: np.ndarray, lift_height_m: float,
-                       shoe_points: np.ndarray | None) -> np.ndarray:
-    from ptpnet_core.augment import roll_trajectory, rolled_pose
-
-    out = []
-    for T_camera_shoe, T_camera_table, roll in zip(poses["T_camera_shoe"],
-                                                   poses["T_camera_table"], poses["roll_deg"],
-                                                   strict=True):
-        if roll == 0.0:
-            out.append(T_camera_shoe @ W_S)
-        else:
-            if shoe_points is None:
-                raise ConfigError(f"{record['name']} has rolled views but no shoe points")
-            T_table_shoe = rolled_pose(shoe_points, np.radians(float(roll)))
-            out.append(T_camera_table @ roll_trajectory(W_S, T_table_shoe, lift_height_m))
-    return np.asarray(out).reshape(-1, len(W_S), 4, 4)
-
-
 def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
                     workers: int = 1, progress: bool = True, overwrite: bool = False) -> dict:
     """Write ``out``: the dataset ``src`` with each shoe's expert trajectory chosen by
@@ -221,8 +203,16 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
     """
     from tqdm import tqdm
 
+    from ptpnet_core.augment import rolled_pose
     from ptpnet_core.catalog import resolve_shoe
-    from ptpnet_core.dataset import IMAGE_KINDS, MANIFEST_NAME, DatasetConfig, load_manifest
+    from ptpnet_core.dataset import (
+        IMAGE_KINDS,
+        MANIFEST_NAME,
+        DatasetConfig,
+        load_manifest,
+        map_jobs,
+        view_trajectory,
+    )
 
     src, out = Path(src), Path(out)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -238,21 +228,7 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
     records = manifest.shoes
     jobs = [(name, planner, int(r["plan_seed"]) + 1, config.candidates - 1)
             for name, r in records.items() if config.candidates > 1]
-    planned: dict[str, list[tuple[int, np.ndarray]]] = {}
-    bar = tqdm(total=len(jobs), desc="candidates", unit="shoe", disable=not progress)
-    if workers == 1:
-        for job in jobs:
-            name, found = _candidates_job(job)
-            planned[name] = found
-            bar.update()
-    else:
-        import multiprocessing
-
-        with multiprocessing.get_context("spawn").Pool(min(workers, max(1, len(jobs)))) as pool:
-            for name, found in pool.imap_unordered(_candidates_job, jobs):
-                planned[name] = found
-                bar.update()
-    bar.close()
+    planned = dict(map_jobs(_candidates_job, jobs, workers, "candidates", progress))
     seeds: dict[str, list[int]] = {}
     candidates: dict[str, np.ndarray] = {}
     for name, r in records.items():
@@ -279,11 +255,12 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
         shutil.copy2(src_dir / "views.json", dst_dir / "views.json")
         with np.load(src_dir / "poses.npz") as z:
             poses = {key: z[key] for key in z.files}
-        points = None
-        if np.any(poses["roll_deg"] != 0.0):
-            points = resolve_shoe(name).mesh.vertices
-        poses["trajectory_camera"] = _view_trajectories(r, poses, W, planner.lift_height_m,
-                                                        points)
+        points = resolve_shoe(name).mesh.vertices if np.any(poses["roll_deg"]) else None
+        poses["trajectory_camera"] = np.array([
+            view_trajectory(W, T_cs, T_ct, None if roll == 0.0 else
+                            rolled_pose(points, np.radians(float(roll))), planner.lift_height_m)
+            for T_cs, T_ct, roll in zip(poses["T_camera_shoe"], poses["T_camera_table"],
+                                        poses["roll_deg"], strict=True)]).reshape(-1, len(W), 4, 4)
         np.savez(dst_dir / "poses.npz", **poses)
         new_records[name] = {
             **r, "trajectory_S": se3.matrices_to_waypoints(W).tolist(),

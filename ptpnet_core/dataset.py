@@ -285,13 +285,44 @@ def _view_jobs(config: DatasetConfig, shoe, rng: np.random.Generator) -> list[di
     return jobs
 
 
+def view_trajectory(W_S: np.ndarray, T_camera_shoe: np.ndarray, T_camera_table: np.ndarray,
+                    T_table_shoe: np.ndarray | None, lift_height_m: float) -> np.ndarray:
+    """The (N, 4, 4) label of one view: the expert's ``W_S`` seen from the view's camera,
+    ``T_camera_shoe · W_S``; for a rolled view (``T_table_shoe`` not None) the approach rolled
+    with the shoe and the lift straight up in the table frame (``augment.roll_trajectory``)."""
+    from ptpnet_core.augment import roll_trajectory
+
+    if T_table_shoe is None:
+        return T_camera_shoe @ W_S
+    return T_camera_table @ roll_trajectory(W_S, T_table_shoe, lift_height_m)
+
+
+def map_jobs(fn, jobs: list, workers: int, desc: str, progress: bool):
+    """Yield ``fn(job)`` for every job, in completion order, with a progress bar over them:
+    in this process for ``workers`` 1, else in that many spawned processes (the renderer's
+    numba kernels and torch are not fork-safe to share)."""
+    from tqdm import tqdm
+
+    with tqdm(total=len(jobs), desc=desc, unit="shoe", disable=not progress) as bar:
+        if workers == 1 or len(jobs) <= 1:
+            for job in jobs:
+                yield fn(job)
+                bar.update()
+            return
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+            for result in pool.imap_unordered(fn, jobs):
+                yield result
+                bar.update()
+
+
 def generate_shoe(config: DatasetConfig, root: str | Path, split: str, name: str) -> dict:
     """Plan, render and write one shoe under ``root/shoes/<name>/``.
 
     :returns: its manifest record; ``status`` is ``success`` or why it was skipped (the plan's
         status, or ``render_failed``), with ``reason``.
     """
-    from ptpnet_core.augment import roll_trajectory
     from ptpnet_core.catalog import resolve_shoe
     from ptpnet_core.expert import plan_expert
     from ptpnet_core.render import Lighting, SceneRenderer, random_scene
@@ -328,11 +359,8 @@ def generate_shoe(config: DatasetConfig, root: str | Path, split: str, name: str
             if int(frame.mask.sum()) < config.min_mask_px:
                 skipped += 1
                 continue
-            if job["T_table_shoe"] is None:
-                trajectory = frame.T_camera_shoe @ W_S
-            else:
-                trajectory = job["T_camera_table"] @ roll_trajectory(
-                    W_S, job["T_table_shoe"], config.planner.lift_height_m)
+            trajectory = view_trajectory(W_S, frame.T_camera_shoe, job["T_camera_table"],
+                                         job["T_table_shoe"], config.planner.lift_height_m)
             stem = job["stem"]
             _write_png(folder / "gray" / f"{stem}.png", frame.gray, config.png_compression)
             _write_png(folder / "depth" / f"{stem}.png", depth_to_png16(frame.depth_m),
@@ -373,8 +401,6 @@ def make_dataset(config: DatasetConfig, out_dir: str | Path = DEFAULT_OUT_DIR, w
     :raises ConfigError: if ``out_dir`` already holds a dataset and ``overwrite`` is off, or
         ``workers`` < 1.
     """
-    from tqdm import tqdm
-
     root = Path(out_dir)
     if (root / MANIFEST_NAME).exists() and not overwrite:
         raise ConfigError(f"{root} already holds a dataset ({MANIFEST_NAME}); choose another "
@@ -384,21 +410,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | Path = DEFAULT_OUT_DIR, w
     splits = make_splits(config.splits) if splits is None else splits
     root.mkdir(parents=True, exist_ok=True)
     jobs = [(config, root, split, name) for split, name in splits.items()]
-    bar = tqdm(total=len(jobs), desc="dataset", unit="shoe", disable=not progress)
-    records = []
-    if workers == 1:
-        for job in jobs:
-            records.append(_generate_job(job))
-            bar.update()
-    else:
-        import multiprocessing
-
-        # spawn: the renderer's numba kernels and torch are not fork-safe to share.
-        with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-            for record in pool.imap_unordered(_generate_job, jobs):
-                records.append(record)
-                bar.update()
-    bar.close()
+    records = list(map_jobs(_generate_job, jobs, workers, "dataset", progress))
     order = {name: k for k, (_, _, _, name) in enumerate(jobs)}
     records.sort(key=lambda r: order[r["name"]])
     manifest = {

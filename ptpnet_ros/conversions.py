@@ -149,14 +149,17 @@ def matrices_to_pose_array(T: np.ndarray, frame_id: str, stamp: Time) -> PoseArr
 
 # -- camera info ------------------------------------------------------------------------------
 
-def camera_info_to_camera(msg: CameraInfo) -> PinholeCamera:
+def camera_info_to_camera(msg: CameraInfo, image_shape: tuple[int, ...] | None = None
+                          ) -> PinholeCamera:
     """``PinholeCamera`` of a ``sensor_msgs/CameraInfo``'s size and K.
 
     The core's model is undistorted: D is not applied (the D435 colour stream reports zero or
     near-zero coefficients); ``distortion_norm`` tells a caller how far that is from true.
 
-    :raises ConversionError: on a zero size, or a K that is not a pinhole matrix (zero or
-        negative focal length, NaN, non-zero skew or a last row other than [0, 0, 1]).
+    :param image_shape: the (rows, columns, …) of the images it comes with, if it must match.
+    :raises ConversionError: on a zero size, a size other than ``image_shape``'s, or a K that
+        is not a pinhole matrix (zero or negative focal length, NaN, non-zero skew or a last
+        row other than [0, 0, 1]).
     """
     K = np.asarray(msg.k, dtype=np.float64)
     if K.shape != (9,):
@@ -167,9 +170,13 @@ def camera_info_to_camera(msg: CameraInfo) -> PinholeCamera:
         raise ConversionError(f"camera_info K is not a pinhole matrix [[fx 0 cx] [0 fy cy] "
                               f"[0 0 1]]: {K.tolist()}")
     try:
-        return PinholeCamera.from_K(K, int(msg.width), int(msg.height))
+        camera = PinholeCamera.from_K(K, int(msg.width), int(msg.height))
     except CameraError as exc:
         raise ConversionError(f"camera_info does not describe a camera: {exc}") from None
+    if image_shape is not None and (camera.height, camera.width) != tuple(image_shape[:2]):
+        raise ConversionError(f"camera_info is {camera.height}x{camera.width} but the images "
+                              f"are {image_shape[0]}x{image_shape[1]} (rows x columns)")
+    return camera
 
 
 def distortion_norm(msg: CameraInfo) -> float:

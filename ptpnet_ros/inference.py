@@ -298,12 +298,9 @@ class InferenceNode(Node):
         """The frame's camera, after checking it against the images and the training camera
         (a mismatch in intrinsics is reported, not refused)."""
         try:
-            camera = camera_info_to_camera(info)
+            camera = camera_info_to_camera(info, shape)
         except ConversionError as exc:
             raise ConfigError(f"camera_info rejected: {exc}") from None
-        if (camera.height, camera.width) != shape:
-            raise ConfigError(f"camera_info is {camera.height}x{camera.width} but the images "
-                              f"are {shape[0]}x{shape[1]}")
         trained = self.training_camera.resized(camera.width, camera.height)
         for name in ("fx", "fy", "cx", "cy"):
             ours, theirs = getattr(camera, name), getattr(trained, name)

@@ -150,10 +150,7 @@ class SegmentationNode(Node):
                                     f"{depth_m.shape}", level="error")
             return
         try:
-            camera = camera_info_to_camera(info)
-            if (camera.height, camera.width) != gray.shape:
-                raise ConversionError(f"camera_info is {camera.height}x{camera.width} but the "
-                                      f"images are {gray.shape[0]}x{gray.shape[1]}")
+            camera = camera_info_to_camera(info, gray.shape)
         except ConversionError as exc:
             self.log.report("camera_info", f"frame skipped: {exc}", level="error")
             return

@@ -179,3 +179,21 @@ def test_relabel_refuses_to_overwrite(tiny, tmp_path):
         relabel_dataset(src, src, ConsistencyConfig(candidates=1), progress=False)
     with pytest.raises(ConfigError, match="workers"):
         relabel_dataset(src, tmp_path / "x", ConsistencyConfig(), workers=0, progress=False)
+
+
+def test_relabel_verb_writes_a_dataset_and_reports_its_choices(tiny, tmp_path, capsys):
+    from ptpnet_core.cli import main
+
+    src = tiny[0]
+    out = tmp_path / "relabelled"
+    # One candidate per shoe: each keeps its own plan, so nothing is re-planned.
+    assert main(["dataset", "relabel", str(src), "--out", str(out), "--candidates", "1",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["changed"] == 0 and summary["shoes"] == len(load_manifest(src).shoes)
+    relabelled = load_manifest(out)
+    for name, record in load_manifest(src).shoes.items():
+        np.testing.assert_allclose(relabelled.shoes[name]["trajectory_S"],
+                                   record["trajectory_S"])
+    assert main(["dataset", "relabel", str(src), "--out", str(out)]) == 2
+    assert "already holds a dataset" in capsys.readouterr().err
