@@ -243,9 +243,12 @@ class TrajectoryStreamer(Node):
             f"executing {stamp}: IK {self._active['ik_ms']:.1f} ms, timing "
             f"{self._active['timing_ms']:.1f} ms, {trajectory.duration_s:.2f} s")
         self._stream_start = time.monotonic()
+        # The first setpoint goes out at the next tick, one control period from now, not from
+        # inside this callback: while IK and timing ran (up to half a second on a loaded CPU)
+        # no /joint_states could be heard, and the executor delivers the ones that queued
+        # before the timer fires. Sent from here, the first tick judged the arm by this node's
+        # own deafness and aborted fresh picks as "stale".
         self.timer.reset()
-        # The first setpoint goes out now rather than one period later.
-        self._on_tick()
 
     def _figures(self) -> dict:
         active = self._active

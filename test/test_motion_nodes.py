@@ -275,6 +275,33 @@ def test_streamer_streams_every_setpoint_once_with_a_jtc_trajectory(graph, robot
         assert float(accepted[key]) > 0
 
 
+def test_a_slow_plan_is_not_mistaken_for_stale_joint_states(graph):
+    # IK + timing block the streamer's executor (half a second on a loaded 2-core machine):
+    # no /joint_states can be heard meanwhile, though the arm keeps publishing. The stream
+    # must judge the arm by the states that queued, not by its own deafness.
+    node = streamer(graph, joint_state_timeout_s=0.2)
+    solve = node.robot.solve_trajectory_ik
+
+    def slow_solve(*args, **kwargs):
+        time.sleep(0.45)
+        return solve(*args, **kwargs)
+
+    node.robot.solve_trajectory_ik = slow_solve
+    arm(graph, judge=False)
+    status = statuses(graph)
+    pub = graph.probe.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+    graph.wait_matched(pub)
+    wait_joint_states(graph, node)
+    stamp = now_stamp(graph.probe)
+    pub.publish(matrices_to_pose_array(pick_waypoints(), "base_link", stamp))
+    accepted = state_of(status, stamp, ms.ACCEPTED, ms.REFUSED)
+    assert accepted["state"] == ms.ACCEPTED, accepted
+    assert float(accepted["ik_ms"]) >= 450
+    done = state_of(status, stamp, ms.DONE, ms.ABORTED)
+    assert done["state"] == ms.DONE, done
+    assert int(done["sent"]) == int(accepted["setpoints"])
+
+
 def test_streamer_stops_when_joint_states_go_stale(graph):
     node = streamer(graph, joint_state_timeout_s=0.2)
     sim = arm(graph, judge=False)
