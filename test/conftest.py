@@ -10,6 +10,19 @@ import os
 import pytest
 
 
+def pytest_configure(config) -> None:
+    """Stop at once, naming what is missing, when the real scans are not there: many suites
+    (shoe import, the grids, the catalogue, evaluation on scans, the cell's scenes) use them,
+    and without them each would fail on its own with a bare ``None``."""
+    from ptpnet_core.paths import scans_dir
+
+    if scans_dir() is None:
+        raise pytest.UsageError(
+            "the real scanned shoes are missing: the tests need the project's shared folder "
+            "beside the checkout (../shared/shoes), or PTPNET_SCANS_DIR naming a folder of "
+            "scans")
+
+
 @pytest.fixture(scope="session")
 def ros_domain_id() -> int:
     """A ROS_DOMAIN_ID for this pytest process (1..100), so that test runs going on at the same
