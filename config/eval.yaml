@@ -83,3 +83,16 @@ completion:
   near_px: 4                 # UNet pixels farther than this from the blob are dropped
   erode_px: 1                # the blob eroded by this is added to a UNet mask that kept it
   seed: 0                    # seed of the plane fit's sampling
+
+# The UNet's zoomed second pass (ptpnet_core.segment; beyond the paper): where the first pass's
+# mask stands farther than min_depth_m, the UNet runs again on a window of the frame that shows
+# the shoe as large as at reference_depth_m; where it finds no shoe, on the largest objects
+# above the table. As the cell's segmentation node does (keep equal to config/segmentation.yaml's
+# zoom: block; a test checks). `ptpnet eval --no-zoom` (or enabled: false): one pass.
+zoom:
+  enabled: true
+  reference_depth_m: 0.5     # the window shows the shoe as large as at this depth
+  min_depth_m: 0.65          # a mask nearer than this gets no second pass (the rig: 0.65 m)
+  min_px: 5                  # a first pass with fewer mask pixels found no shoe
+  max_objects: 3             # ... then this many of the largest objects above the table
+  min_object_px: 20          # an object above the table smaller than this is not looked at

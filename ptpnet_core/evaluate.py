@@ -14,8 +14,9 @@ working band of 40–100 cm):
    any that could hide part of the shoe are left out) rendered through the cell's camera
    (``calibration.yaml``'s ``T_base_camera``, W = base_link, the table top z = 0) with the
    D435 depth model;
-4. the UNet's mask, completed from the depth (``ptpnet_core.mask_completion``, as the cell's
-   ``segmentation`` node does; ``completion.enabled: false`` leaves it out), or the rendered
+4. the UNet's mask, with its zoomed second pass on a far shoe and completed from the depth
+   (``ptpnet_core.segment``, as the cell's ``segmentation`` node does; ``zoom.enabled: false``
+   and ``completion.enabled: false`` leave them out), or the rendered
    ground-truth mask with ``gt_mask`` → PtPNet → 9 poses of
    E in the camera frame → the depth-guided clearance refinement (``ptpnet_core.refine``,
    as the cell's ``inference`` node does; ``refine.enabled: false`` leaves it out) → W by
@@ -33,8 +34,11 @@ within a run.
 The figures (:func:`summarise`): ``success_rate`` with its Wilson 95 % interval ``ci95``,
 ``n``, ``successes``, ``per_shoe``, ``per_family``, ``outcomes`` (counts per judge outcome; a
 trial whose prediction fails outright, e.g. an empty mask, counts as ``bad_input``),
-``unet_iou`` (mean IoU of the UNet's own mask against the rendered mask; None with
-``gt_mask``), ``mask_iou`` (the same for the mask PtPNet got, after the completion),
+``unet_iou`` (mean IoU of the UNet's own mask, one pass over the whole frame, against the
+rendered mask; None with ``gt_mask``), ``zoom_iou`` (the same after the zoomed second pass;
+None without it), ``mask_iou`` (the same for the mask PtPNet got, after the completion),
+``zoom_passes`` (in how many frames the second pass ran, and how many on the table's
+objects),
 ``mask_completion`` (in how many frames the completion applied, and replaced the UNet's
 outline),
 ``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
@@ -57,6 +61,7 @@ from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
 from ptpnet_core.mask_completion import Completion, CompletionConfig
 from ptpnet_core.refine import RefineConfig
+from ptpnet_core.segment import Segmentation, ZoomConfig, segment_frame
 
 SHOE_SETS = ("held-out", "train", "scans")
 #: z of the two-sided 95 % normal quantile.
@@ -170,6 +175,9 @@ class EvalConfig:
     :param completion: the depth-guided completion of the UNet's mask
         (``ptpnet_core.mask_completion``; a mapping in the YAML), as the cell's
         ``segmentation`` node does. ``enabled: false`` passes the UNet's mask on as it comes.
+    :param zoom: the UNet's zoomed second pass on far shoes (``ptpnet_core.segment``; a mapping
+        in the YAML), as the cell's ``segmentation`` node does. ``enabled: false``: one pass
+        over the whole frame.
     :param base_dir: where the file names above are looked up (None: the config directory).
     :raises ConfigError: naming the bad field.
     """
@@ -196,6 +204,7 @@ class EvalConfig:
     device: str = "cpu"
     refine: RefineConfig = field(default_factory=RefineConfig)
     completion: CompletionConfig = field(default_factory=CompletionConfig)
+    zoom: ZoomConfig = field(default_factory=ZoomConfig)
     base_dir: str | None = None
 
     def __post_init__(self) -> None:
@@ -240,6 +249,8 @@ class EvalConfig:
             object.__setattr__(self, "refine", RefineConfig.from_dict(self.refine))
         if not isinstance(self.completion, CompletionConfig):
             object.__setattr__(self, "completion", CompletionConfig.from_dict(self.completion))
+        if not isinstance(self.zoom, ZoomConfig):
+            object.__setattr__(self, "zoom", ZoomConfig.from_dict(self.zoom))
 
     @classmethod
     def from_dict(cls, data: dict, base_dir: str | Path | None = None) -> EvalConfig:
@@ -499,7 +510,8 @@ def trial_frame(shoe, rng: np.random.Generator, config: EvalConfig,
 #: to use; it may raise ``PtpnetError`` to give up on a frame.
 TrajectoryFn = Callable[[object, np.ndarray], np.ndarray]
 #: ``mask_fn(frame) -> (H, W) bool``: the segmenter under test; or a
-#: ``mask_completion.Completion`` (its ``mask`` is used, its ``unet_mask`` scored too).
+#: ``mask_completion.Completion`` (its ``mask`` is used, its ``unet_mask`` scored too); or a
+#: ``segment.Segmentation`` (its ``mask`` used; its first pass, zoomed pass scored too).
 MaskFn = Callable[[object], np.ndarray]
 #: ``refine_fn(trajectory_cam, frame, mask) -> refine.Refinement``: what the cell does to a
 #: prediction before executing it.
@@ -518,8 +530,10 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
     :returns: per trial: ``index``, ``shoe``, ``family``, ``T_W_shoe`` (4×4 list), ``depth_m``
         (of the shoe's origin in the camera frame), ``success``, ``outcome``, ``message``,
         ``iou`` (of the mask PtPNet got; None without ``mask_fn``), ``unet_iou`` (of the
-        UNet's own mask before any completion; absent without ``mask_fn``), ``completion``
-        (where ``mask_fn`` returns a ``Completion``: ``applied``, ``replaced``),
+        UNet's own mask, one pass, before any completion; absent without ``mask_fn``),
+        ``zoom_iou`` and ``zoom`` (where ``mask_fn`` returns a ``Segmentation``: the IoU after
+        the second pass, and ``windows``, ``on_objects``), ``completion`` (where ``mask_fn``
+        returns a ``Completion`` or ``Segmentation``: ``applied``, ``replaced``),
         ``translation_error_m`` and
         ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
         ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
@@ -554,7 +568,16 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         mask = frame.mask
         if mask_fn is not None:
             segmented = mask_fn(frame)
-            if isinstance(segmented, Completion):
+            if isinstance(segmented, Segmentation):
+                record["unet_iou"] = float(mask_iou(segmented.first_pass, frame.mask))
+                record["zoom_iou"] = float(mask_iou(segmented.unet_mask, frame.mask))
+                record["zoom"] = {"windows": len(segmented.zoom.windows),
+                                  "on_objects": bool(segmented.zoom.on_objects)}
+                if segmented.completion is not None:
+                    record["completion"] = {"applied": bool(segmented.completion.applied),
+                                            "replaced": bool(segmented.completion.replaced)}
+                segmented = segmented.mask
+            elif isinstance(segmented, Completion):
                 record["unet_iou"] = float(mask_iou(segmented.unet_mask, frame.mask))
                 record["completion"] = {"applied": bool(segmented.applied),
                                         "replaced": bool(segmented.replaced)}
@@ -648,6 +671,13 @@ def summarise(records: list[dict]) -> dict:
     figures["mask_iou"] = float(np.mean(ious)) if ious else None
     unet_ious = [r["unet_iou"] for r in records if r.get("unet_iou") is not None]
     figures["unet_iou"] = float(np.mean(unet_ious)) if unet_ious else None
+    zoomed = [r for r in records if r.get("zoom") is not None]
+    figures["zoom_iou"] = float(np.mean([r["zoom_iou"] for r in zoomed])) if zoomed else None
+    figures["zoom_passes"] = None
+    if zoomed:
+        figures["zoom_passes"] = {"trials": len(zoomed),
+                           "second_pass": sum(r["zoom"]["windows"] > 0 for r in zoomed),
+                           "on_objects": sum(r["zoom"]["on_objects"] for r in zoomed)}
     completed = [r["completion"] for r in records if r.get("completion") is not None]
     figures["mask_completion"] = None
     if completed:
@@ -731,7 +761,6 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     :raises CheckpointError: if a model is missing or of the wrong kind.
     :raises ConfigError: for a bad set, ``n`` or config.
     """
-    from ptpnet_core.mask_completion import complete_mask
     from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
     from ptpnet_core.refine import refine_trajectory
 
@@ -750,11 +779,8 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
                                                   config.mask_threshold)
 
         def mask_fn(frame):
-            if not config.completion.enabled:
-                return segmenter.predict(frame.gray, frame.depth_m)
-            logits = segmenter.logits(frame.gray, frame.depth_m).numpy()
-            return complete_mask(logits, frame.depth_m, frame.camera.K, config.completion,
-                                 segmenter.logit_threshold)
+            return segment_frame(segmenter, frame.gray, frame.depth_m, frame.camera.K,
+                                 config.zoom, config.completion)
 
     def trajectory_fn(frame, mask):
         return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
@@ -778,6 +804,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     figures.update(shoes=shoes, shoe_names=list(names), seed=seed, gt_mask=gt_mask,
                    refine=config.refine.enabled,
                    completion=None if gt_mask else config.completion.enabled,
+                   zoom=None if gt_mask else config.zoom.enabled,
                    models={"ptpnet": str(trajectory_file),
                            "unet": None if unet_file is None else str(unet_file)},
                    seconds=time.perf_counter() - started, trials=records)

@@ -201,31 +201,36 @@ def _erode(mask: np.ndarray, px: int) -> np.ndarray:
             else mask)
 
 
-def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
-                  config: CompletionConfig, logit_threshold: float = 0.0) -> Completion:
-    """Complete the UNet's mask from the depth (module docstring).
+@dataclass(frozen=True, eq=False)
+class TableObjects:
+    """What stands out of the table in one frame (steps 1–2 of :func:`complete_mask`).
 
-    :param logits: (H, W) the UNet's mask logits at the depth's resolution.
-    :param depth_m: (H, W) depth in metres aligned to it; 0, NaN or inf = no reading.
-    :param K: (3, 3) intrinsics of the depth image.
-    :param logit_threshold: the UNet's mask is ``logits > logit_threshold``.
-    :raises GeometryError: on mismatched sizes, non-finite logits or a bad K.
+    :param plane: (4,) the table plane (n, d), n·p + d = height; None when none was found.
+    :param labels: (H, W) int, 0 = not above the table, k = the k-th 8-connected component.
+    :param count: the number of components.
+    :param valid: (H, W) bool, the pixels with a depth reading.
+    :param reason: why there is no plane (empty when there is one).
     """
-    logits = np.asarray(logits, dtype=np.float32)
+
+    plane: np.ndarray | None
+    labels: np.ndarray
+    count: int
+    valid: np.ndarray
+    reason: str = ""
+
+
+def find_table_objects(depth_m: np.ndarray, K: np.ndarray,
+                       config: CompletionConfig) -> TableObjects:
+    """The table plane and the components between ``min_height_m`` and ``max_height_m`` above
+    it (module docstring, steps 1–2). ``depth_m`` and ``K`` as :func:`complete_mask` checks
+    them.
+    """
     depth = np.asarray(depth_m, dtype=np.float64)
-    K = np.asarray(K, dtype=np.float64)
-    _check_inputs(logits, depth, K)
-    unet = logits > logit_threshold
-
-    def unchanged(reason: str, plane=None) -> Completion:
-        return Completion(unet, unet, False, False, plane, reason)
-
-    if not config.enabled:
-        return unchanged("completion disabled")
     valid = np.isfinite(depth) & (depth > 0)
+    none = np.zeros(depth.shape, dtype=np.int32)
     readings = np.flatnonzero(valid)
     if len(readings) < 3:
-        return unchanged("no depth readings")
+        return TableObjects(None, none, 0, valid, "no depth readings")
     height, width = depth.shape
     camera = PinholeCamera.from_K(K, width, height)
     rng = np.random.default_rng(config.seed)
@@ -236,8 +241,9 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     fitted = fit_table_plane(points, config, rng)
     if fitted is None or fitted[1] < config.min_table_fraction:
         share = 0.0 if fitted is None else fitted[1]
-        return unchanged(f"no table plane in view ({share:.0%} of the readings on the best "
-                         f"plane, {config.min_table_fraction:.0%} needed)")
+        return TableObjects(None, none, 0, valid,
+                            f"no table plane in view ({share:.0%} of the readings on the best "
+                            f"plane, {config.min_table_fraction:.0%} needed)")
     plane = fitted[0]
 
     # Heights above the table from the box-filtered depth.
@@ -256,6 +262,42 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     candidates = known & (above >= config.min_height_m) & (above <= config.max_height_m)
     candidates = ndimage.binary_opening(candidates, _EIGHT)
     labels, count = ndimage.label(candidates, _EIGHT)
+    return TableObjects(plane, labels, int(count), valid)
+
+
+def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
+                  config: CompletionConfig, logit_threshold: float = 0.0,
+                  table: TableObjects | None = None) -> Completion:
+    """Complete the UNet's mask from the depth (module docstring).
+
+    :param logits: (H, W) the UNet's mask logits at the depth's resolution.
+    :param depth_m: (H, W) depth in metres aligned to it; 0, NaN or inf = no reading.
+    :param K: (3, 3) intrinsics of the depth image.
+    :param logit_threshold: the UNet's mask is ``logits > logit_threshold``.
+    :param table: :func:`find_table_objects` of this frame and config when the caller has it
+        already (``segment.segment_frame``); None: found here.
+    :raises GeometryError: on mismatched sizes, non-finite logits or a bad K.
+    """
+    logits = np.asarray(logits, dtype=np.float32)
+    depth = np.asarray(depth_m, dtype=np.float64)
+    K = np.asarray(K, dtype=np.float64)
+    _check_inputs(logits, depth, K)
+    unet = logits > logit_threshold
+
+    def unchanged(reason: str, plane=None) -> Completion:
+        return Completion(unet, unet, False, False, plane, reason)
+
+    if not config.enabled:
+        return unchanged("completion disabled")
+    if table is None:
+        table = find_table_objects(depth, K, config)
+    elif table.labels.shape != depth.shape:
+        raise GeometryError(f"table objects {table.labels.shape} and depth {depth.shape} must "
+                            "be one (H, W) size")
+    if table.plane is None:
+        return unchanged(table.reason)
+    plane, labels, count, valid = table.plane, table.labels, table.count, table.valid
+    height, width = depth.shape
     if count == 0:
         return unchanged("nothing stands out of the table", plane)
     votes = np.bincount(labels[unet], minlength=count + 1)[1:]
@@ -266,8 +308,8 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     keep = np.flatnonzero(votes >= max(config.min_unet_px, config.component_fraction * top)) + 1
     # The morphology runs on the kept components' bounding box, padded by how far it reaches.
     pad = (config.close_px + config.invalid_grow_px + config.near_px + config.erode_px + 2)
-    objects = ndimage.find_objects(labels)
-    boxes = [objects[k - 1] for k in keep]
+    extents = ndimage.find_objects(labels)
+    boxes = [extents[k - 1] for k in keep]
     r0 = max(0, min(b[0].start for b in boxes) - pad)
     r1 = min(height, max(b[0].stop for b in boxes) + pad)
     c0 = max(0, min(b[1].start for b in boxes) - pad)

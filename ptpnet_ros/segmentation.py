@@ -9,11 +9,14 @@ An empty mask (no shoe in view) is published, so that anyone watching ``/ptpnet/
 "no shoe" for that stamp, but the masked pair is not: the trajectory network has nothing to
 work on, and ``inference`` never sees a frame it must refuse.
 
-Before publishing, the depth-guided mask completion (``ptpnet_core.mask_completion``,
-parameters ``completion.*``; beyond the paper) lets the UNet choose which blob standing out of
-the table plane is the shoe and takes the blob's outline where the UNet lost it (far shoes).
-``completion.enabled:=false`` publishes the UNet's mask as it comes. A frame whose camera info
-does not describe a camera of the images' size is dropped with a log line.
+The mask is ``ptpnet_core.segment.segment_frame``'s, as ``ptpnet eval`` scores it (beyond the
+paper, both): the UNet's zoomed second pass (parameters ``zoom.*``) runs the UNet again on a
+window around a shoe far from the camera, or on the objects above the table when the first pass
+finds none; the depth-guided mask completion (``ptpnet_core.mask_completion``, parameters
+``completion.*``) lets the UNet choose which blob standing out of the table plane is the shoe
+and takes the blob's outline where the UNet lost it. ``zoom.enabled:=false`` and
+``completion.enabled:=false`` publish the UNet's one-pass mask as it comes. A frame whose
+camera info does not describe a camera of the images' size is dropped with a log line.
 """
 
 from __future__ import annotations
@@ -27,9 +30,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from ptpnet_core.errors import ConfigError, GeometryError
-from ptpnet_core.mask_completion import CompletionConfig, complete_mask
+from ptpnet_core.mask_completion import CompletionConfig
 from ptpnet_core.paths import models_dir
 from ptpnet_core.predictor import MaskPredictor
+from ptpnet_core.segment import ZoomConfig, segment_frame
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     ConversionError,
@@ -78,6 +82,7 @@ class SegmentationConfig:
         "range": (0.0, 3600.0)})
     sync: SyncConfig = field(default_factory=lambda: SyncConfig(slop_s=0.0))
     completion: CompletionConfig = field(default_factory=CompletionConfig)
+    zoom: ZoomConfig = field(default_factory=ZoomConfig)
 
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
@@ -154,16 +159,18 @@ class SegmentationNode(Node):
         except ConversionError as exc:
             self.log.report("camera_info", f"frame skipped: {exc}", level="error")
             return
-        logits = self.predictor.logits(gray, depth_m).numpy()
         try:
-            completion = complete_mask(logits, depth_m, camera.K, self.config.completion,
-                                       self.predictor.logit_threshold)
+            segmented = segment_frame(self.predictor, gray, depth_m, camera.K,
+                                      self.config.zoom, self.config.completion)
         except GeometryError as exc:
             self.log.report("completion", f"frame skipped: {exc}", level="error")
             return
-        mask = completion.mask
-        if completion.replaced:
-            self.log.report("completion", f"mask completion: {completion.reason}",
+        mask = segmented.mask
+        if segmented.zoom.on_objects and segmented.zoom.windows:
+            self.log.report("zoom", f"zoomed second pass: {segmented.zoom.reason}",
+                            level="info")
+        if segmented.completion is not None and segmented.completion.replaced:
+            self.log.report("completion", f"mask completion: {segmented.completion.reason}",
                             level="info")
         stamp, frame_id = gray_msg.header.stamp, gray_msg.header.frame_id
         self.pub_mask.publish(image_to_msg(mask.astype(np.uint8) * np.uint8(255), "mono8",

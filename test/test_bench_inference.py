@@ -45,3 +45,8 @@ def test_bench_completion_times_the_completion_on_evaluation_frames():
     assert math.isfinite(out["completion_ms"])
     assert 0 < out["completion_ms"] <= out["completion_p95_ms"] and out["unet_ms"] > 0
     assert 0.0 <= out["unet_iou"] <= 1.0 and 0.0 <= out["mask_iou"] <= 1.0
+    assert 0 < out["segment_ms"] <= out["segment_p95_ms"] and out["segment_no_zoom_ms"] > 0
+    assert 0 <= out["second_pass"] <= 3
+    assert 0.0 <= out["zoom_iou"] <= 1.0 and 0.0 <= out["segment_iou"] <= 1.0
+    # Without a second pass the zoomed mask is the first pass's.
+    assert out["second_pass"] > 0 or out["zoom_iou"] == out["unet_iou"]

@@ -37,6 +37,7 @@ from ptpnet_core.mask_completion import Completion
 from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
 from ptpnet_core.paths import config_dir
 from ptpnet_core.refine import Refinement
+from ptpnet_core.segment import Segmentation, Window, Zoom
 from ptpnet_core.shoegen import make_shoe
 
 # ---------------------------------------------------------------------------------------------
@@ -273,6 +274,24 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     assert figures["mask_completion"] == {"trials": 2, "applied": 2, "replaced": 2}
     assert figures["success_rate"] == 1.0
 
+    # A segmentation with a second pass: the first pass, the zoomed pass and the completed mask
+    # are each scored; PtPNet gets the completed one.
+    def zooms(frame):
+        half = frame.mask.copy()
+        shoe = np.flatnonzero(half)
+        half.flat[shoe[: len(shoe) // 2]] = False
+        zoom = Zoom(np.zeros(frame.mask.shape, np.float32), (Window(0, 0, 8, 8),), True, "")
+        completed = Completion(frame.mask, half, True, False, None, "added")
+        return Segmentation(frame.mask, np.zeros_like(frame.mask), half, zoom, completed)
+
+    records = run_trials(sees, zooms, ["pump_000"], 2, 7, eval_config, setup, progress=False)
+    figures = summarise(records)
+    assert figures["unet_iou"] == 0.0 and figures["mask_iou"] == 1.0
+    assert all(0.0 < r["zoom_iou"] < 1.0 for r in records)
+    assert records[0]["zoom"] == {"windows": 1, "on_objects": True}
+    assert figures["zoom_passes"] == {"trials": 2, "second_pass": 2, "on_objects": 2}
+    assert figures["mask_completion"] == {"trials": 2, "applied": 2, "replaced": 0}
+
 
 @pytest.fixture(scope="module")
 def tiny_models(tmp_path_factory):
@@ -294,6 +313,8 @@ def test_evaluate_with_tiny_random_models(eval_config, tiny_models):
         assert key in figures, key
     assert figures["refine"] and figures["refinement"]["trials"] == 2
     assert figures["completion"] and figures["mask_completion"]["trials"] == 2
+    assert figures["zoom"] and figures["zoom_passes"]["trials"] == 2
+    assert 0.0 <= figures["zoom_iou"] <= 1.0
     assert all(0.0 <= t["unet_iou"] <= 1.0 and 0.0 <= t["iou"] <= 1.0
                for t in figures["trials"])
     n = figures["n"]
@@ -329,6 +350,7 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     config["table_size_m"] = list(config["table_size_m"])
     config["refine"] = asdict(config["refine"])
     config["completion"] = asdict(config["completion"])
+    config["zoom"] = asdict(config["zoom"])
     for key in ("camera", "calibration", "judge", "hook", "dataset_config"):
         config[key] = str(config_dir() / config[key])
     path = tmp_path / "eval.yaml"
@@ -346,10 +368,12 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     assert figures["trials"][0]["refinement"] is None
     assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--unet",
                  str(tiny_models / "unet"), "--shoes", "train", "--n", "1", "--config",
-                 str(path), "--no-completion", "--json"]) == 0
+                 str(path), "--no-completion", "--no-zoom", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out)
     assert figures["completion"] is False and figures["mask_completion"] is None
-    assert figures["unet_iou"] == figures["mask_iou"]
+    assert figures["zoom"] is False
+    assert figures["zoom_passes"] == {"trials": 1, "second_pass": 0, "on_objects": 0}
+    assert figures["unet_iou"] == figures["zoom_iou"] == figures["mask_iou"]
     assert main(["eval", "--model", str(tmp_path / "none"), "--n", "1", "--config",
                  str(path)]) == 2
     assert "no ptpnet model at" in capsys.readouterr().err

@@ -347,7 +347,7 @@ def test_segmentation_masks_with_the_networks_mask_and_keeps_the_stamp(rig_of, f
     logits = MaskPredictor.from_checkpoint(path).logits(frame.gray, frame.depth_m).numpy()
     threshold = float(1.0 / (1.0 + np.exp(-np.median(logits))))
     rig = rig_of(SegmentationNode, {"model_path": str(path), "threshold": threshold,
-                                    "completion.enabled": False})
+                                    "completion.enabled": False, "zoom.enabled": False})
     probe = SegmentationProbe(rig)
     probe.send(frame, 0)
     rig.spin_until(lambda: len(probe.mask) == 1 and len(probe.info) == 1
@@ -372,7 +372,7 @@ def test_segmentation_all_shoe_and_empty_mask(rig_of, frame, tmp_path):
     # A UNet that calls every pixel shoe, passed on as it comes (the completion would keep
     # only the pixels around the table's largest blob).
     rig = rig_of(SegmentationNode, {"model_path": str(unet_checkpoint(tmp_path / "a.pt", 10.0)),
-                                    "completion.enabled": False})
+                                    "completion.enabled": False, "zoom.enabled": False})
     probe = SegmentationProbe(rig)
     probe.send(frame, 0)
     rig.spin_until(lambda: len(probe.info) == 1 and len(probe.gray) == 1
@@ -399,7 +399,8 @@ def test_segmentation_completes_the_mask_from_the_depth(rig_of, frame, tmp_path)
 
     # A UNet that sees only the top rows of the shoe: the completion gives the rest back.
     path = unet_checkpoint(tmp_path / "unet.pt", seed=3)
-    rig = rig_of(SegmentationNode, {"model_path": str(path), "log_period_s": 0.0})
+    rig = rig_of(SegmentationNode, {"model_path": str(path), "log_period_s": 0.0,
+                                    "zoom.enabled": False})
     rows = np.nonzero(frame.mask.any(axis=1))[0]
     seen = frame.mask & (np.arange(frame.mask.shape[0])[:, None] < rows[0] + 3)
     logits = np.where(seen, 8.0, -8.0).astype(np.float32)
@@ -421,6 +422,43 @@ def test_segmentation_completes_the_mask_from_the_depth(rig_of, frame, tmp_path)
     iou = (mask & frame.mask).sum() / (mask | frame.mask).sum()
     assert iou > 0.7 > (seen.sum() / frame.mask.sum())
     assert "depth's outline used" in rig.node.log.last["completion"]
+
+
+def fake_window_px(fake, frame) -> int:
+    return sum(h * w for h, w in fake.calls if (h, w) != frame.gray.shape)
+
+
+def test_segmentation_looks_again_where_the_first_pass_found_no_shoe(rig_of, frame, tmp_path):
+    from ptpnet_ros.segmentation import SegmentationNode
+
+    # A UNet that sees nothing in the whole frame and everything in a zoomed window: the node
+    # finds the shoe through the second pass on the objects above the table.
+    path = unet_checkpoint(tmp_path / "unet.pt", seed=3)
+    rig = rig_of(SegmentationNode, {"model_path": str(path), "log_period_s": 0.0})
+    assert rig.node.config.zoom.enabled
+
+    class SeesOnlyWindows:
+        logit_threshold = 0.0
+
+        def __init__(self) -> None:
+            self.calls = []
+
+        def logits(self, gray, depth_m):
+            self.calls.append(gray.shape)
+            whole = gray.shape == frame.gray.shape
+            return torch.full(gray.shape, -8.0 if whole else 8.0)
+
+    rig.node.predictor = fake = SeesOnlyWindows()
+    probe = SegmentationProbe(rig)
+    probe.send(frame, 0)
+    rig.spin_until(lambda: len(probe.mask) == 1 and len(probe.gray) == 1, "the mask")
+    assert fake.calls[0] == frame.gray.shape and len(fake.calls) >= 2
+    # The shoe, and of the window only what lies near it (the completion keeps the UNet's
+    # pixels within near_px of the shoe's blob: at 80x60 a wide rim).
+    mask = msg_to_image(probe.mask[0]) == 255
+    assert (mask & frame.mask).sum() > 0.9 * frame.mask.sum()
+    assert mask.sum() < 4 * frame.mask.sum() < fake_window_px(fake, frame)
+    assert "object(s) above the table looked at again" in rig.node.log.last["zoom"]
 
 
 def test_segmentation_drops_a_frame_whose_camera_info_does_not_fit(rig_of, frame, tmp_path):

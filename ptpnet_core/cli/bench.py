@@ -12,7 +12,8 @@ TARGETS = {
     "render": "views per second at 640x480 and the 216-view rig capture time",
     "plan": "RRT expert plan time, success rate and collision checks per second",
     "inference": "PtPNet latency at batch 1, compact and densenet169 in one run",
-    "completion": "depth-guided mask completion per frame, beside the UNet's own pass",
+    "completion": "depth-guided mask completion and the zoomed second pass per frame, beside "
+                  "the UNet's own pass",
     "refine": "depth-guided clearance refinement per frame, beside PtPNet's predict",
     "motion": "IK plus ruckig timing of one 9-waypoint hook trajectory (goal total <= 10 ms)",
     "latency": "image stamp to trajectory and to the first setpoint at 30 Hz, nodes as processes",

@@ -35,6 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-completion", action="store_true",
                    help="pass the UNet's mask on as it comes (the paper), without the "
                         "depth-guided completion of config/eval.yaml's completion:")
+    p.add_argument("--no-zoom", action="store_true",
+                   help="one UNet pass over the whole frame (the paper), without the zoomed "
+                        "second pass on far shoes of config/eval.yaml's zoom:")
     p.add_argument("--config", type=Path, default=None, metavar="YAML",
                    help="evaluation settings (default config/eval.yaml)")
     p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
@@ -61,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
         config = replace(config, refine=replace(config.refine, enabled=False))
     if args.no_completion:
         config = replace(config, completion=replace(config.completion, enabled=False))
+    if args.no_zoom:
+        config = replace(config, zoom=replace(config.zoom, enabled=False))
     unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
     figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
                        config=config, gt_mask=args.gt_mask)
@@ -77,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
               f"{t['median']:.1f} mm median; rotation {r['mean']:.1f} deg mean, "
               f"{r['median']:.1f} deg median")
     if figures["unet_iou"] is not None:
-        print(f"UNet IoU {figures['unet_iou']:.3f}; the mask PtPNet got "
+        zoom = "" if figures["zoom_iou"] is None else \
+            f"; after the second pass {figures['zoom_iou']:.3f}"
+        print(f"UNet IoU {figures['unet_iou']:.3f}{zoom}; the mask PtPNet got "
               f"{figures['mask_iou']:.3f}")
     completed = figures["mask_completion"]
     if completed is not None and completed["applied"]:
