@@ -154,6 +154,10 @@ def _tiny_dataset_config() -> DatasetConfig:
         "rig": {"file": "rig.yaml", "elevations_deg": [40.0], "azimuths_deg": [0.0],
                 "stops": 2, "step_deg": 180.0},
         "scenes_per_shoe": 1, "max_distractors": 0,
+        # The planner's 2 s wall-clock budget would let the machine's load decide whether a
+        # replan reproduces the stored plan (it failed once so): with a budget that
+        # does not run out first, the seed and the iteration cap decide (as test_dataset's).
+        "planner": {"file": "planner.yaml", "time_limit_s": 60.0},
         "splits": {"train_families": ["pump"], "held_out_family": "sneaker", "n_train": 1,
                    "n_held_out_instances": 0, "n_held_out_family": 1, "include_scans": False},
     }
