@@ -378,6 +378,13 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     assert figures["zoom"] is False
     assert figures["zoom_passes"] == {"trials": 1, "second_pass": 0, "on_objects": 0}
     assert figures["unet_iou"] == figures["zoom_iou"] == figures["mask_iou"]
+    # The table names each mask step that ran.
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--unet",
+                 str(tiny_models / "unet"), "--shoes", "train", "--n", "1", "--config",
+                 str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "UNet IoU" in out and "after the second pass" in out
+    assert "zoomed second pass: ran in" in out and " of 1 frames" in out
     assert main(["eval", "--model", str(tmp_path / "none"), "--n", "1", "--config",
                  str(path)]) == 2
     assert "no ptpnet model at" in capsys.readouterr().err

@@ -86,6 +86,10 @@ def run(args: argparse.Namespace) -> int:
             f"; after the second pass {figures['zoom_iou']:.3f}"
         print(f"UNet IoU {figures['unet_iou']:.3f}{zoom}; the mask PtPNet got "
               f"{figures['mask_iou']:.3f}")
+    passes = figures["zoom_passes"]
+    if passes is not None and figures["zoom"]:
+        print(f"zoomed second pass: ran in {passes['second_pass']} of {passes['trials']} frames "
+              f"({passes['on_objects']} on the table's objects: no shoe in the first pass)")
     completed = figures["mask_completion"]
     if completed is not None and completed["applied"]:
         print(f"mask completion: applied in {completed['applied']} of {completed['trials']} "
