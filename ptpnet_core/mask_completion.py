@@ -153,6 +153,10 @@ def _check_inputs(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> Non
                             "(H, W) size")
     if not np.isfinite(logits).all():
         raise GeometryError("mask logits hold NaN or inf")
+    _check_K(K)
+
+
+def _check_K(K: np.ndarray) -> None:
     if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise GeometryError(f"K must be a finite (3, 3) intrinsic matrix with positive focal "
                             f"lengths, got {K.tolist()}")
@@ -222,10 +226,16 @@ class TableObjects:
 def find_table_objects(depth_m: np.ndarray, K: np.ndarray,
                        config: CompletionConfig) -> TableObjects:
     """The table plane and the components between ``min_height_m`` and ``max_height_m`` above
-    it (module docstring, steps 1–2). ``depth_m`` and ``K`` as :func:`complete_mask` checks
+    it (module docstring, steps 1–2). ``depth_m`` and ``K`` as :func:`complete_mask` takes
     them.
+
+    :raises GeometryError: on a bad K or a depth image that is not (H, W).
     """
     depth = np.asarray(depth_m, dtype=np.float64)
+    K = np.asarray(K, dtype=np.float64)
+    if depth.ndim != 2:
+        raise GeometryError(f"depth must be an (H, W) image, got shape {depth.shape}")
+    _check_K(K)
     valid = np.isfinite(depth) & (depth > 0)
     none = np.zeros(depth.shape, dtype=np.int32)
     readings = np.flatnonzero(valid)

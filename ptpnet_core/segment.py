@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ptpnet_core.errors import GeometryError
 from ptpnet_core.fieldcheck import check_ranged_fields, from_mapping
 from ptpnet_core.mask_completion import (
     Completion,
@@ -163,9 +162,10 @@ def zoom_logits(predictor, gray_u8: np.ndarray, depth_m: np.ndarray, logits: np.
 
     if mask.sum() >= config.min_px:
         z = _median_depth(depth, mask)
-        if z is None or z < config.min_depth_m:
-            return Zoom(logits, (), False, "the mask is near enough: no second pass" if z
-                        else "the mask has no depth reading: no second pass")
+        if z is None:
+            return Zoom(logits, (), False, "the mask has no depth reading: no second pass")
+        if z < config.min_depth_m:
+            return Zoom(logits, (), False, "the mask is near enough: no second pass")
         window = zoom_window(depth.shape, z, _box_centre(mask), config)
         if window is None:
             return Zoom(logits, (), False, "the window would be the whole frame")
@@ -223,16 +223,12 @@ def segment_frame(predictor, gray_u8: np.ndarray, depth_m: np.ndarray, K: np.nda
 
     :param predictor: a ``predictor.MaskPredictor``.
     :raises InferenceError: on bad images (from the predictor).
-    :raises GeometryError: on a bad K or non-finite logits (from the completion).
+    :raises GeometryError: on a bad K or non-finite logits (from the table fit, the completion).
     """
     logits = predictor.logits(gray_u8, depth_m).numpy()
     first = logits > predictor.logit_threshold
     table = None
-    K = np.asarray(K, dtype=np.float64)
     if completion.enabled or (zoom.enabled and first.sum() < zoom.min_px):
-        if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise GeometryError(f"K must be a finite (3, 3) intrinsic matrix with positive "
-                                f"focal lengths, got {K.tolist()}")
         table = find_table_objects(depth_m, K, completion)
     zoomed = zoom_logits(predictor, gray_u8, depth_m, logits, zoom, table)
     unet = zoomed.logits > predictor.logit_threshold
