@@ -139,6 +139,13 @@ def robot():
     return RobotModel.from_config()
 
 
+#: The streamer's stale /joint_states limit in the tests that run whole motions. Here every node
+#: shares one interpreter (and its GIL and garbage collector) with the whole suite; on CI one
+#: pause of 0.86 s between two joint states aborted a pick whose verdict the test was about.
+#: Staleness itself has its own tests, at 0.2 s.
+IN_PROCESS_STATE_TIMEOUT_S = 5.0
+
+
 def streamer(graph: Graph, **params) -> TrajectoryStreamer:
     return graph.add(TrajectoryStreamer(context=graph.context,
                                         parameter_overrides=as_overrides(params)))
@@ -217,7 +224,7 @@ def test_streamer_refuses_with_the_reason_and_streams_nothing(graph, robot):
 
 
 def test_streamer_streams_every_setpoint_once_with_a_jtc_trajectory(graph, robot):
-    node = streamer(graph)
+    node = streamer(graph, joint_state_timeout_s=IN_PROCESS_STATE_TIMEOUT_S)
     sim = arm(graph, judge=False)
     status = statuses(graph)
     setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
@@ -598,7 +605,7 @@ def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
     from ptpnet_core.hook import load_hook
     from ptpnet_core.judge import judge_pick, load_judge_config
 
-    node = streamer(graph)
+    node = streamer(graph, joint_state_timeout_s=IN_PROCESS_STATE_TIMEOUT_S)
     sim = arm(graph)
     _, client = coordinator_client(graph)
     probe = graph.probe
