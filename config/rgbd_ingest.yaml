@@ -6,6 +6,8 @@ rgbd_ingest:
   ros__parameters:
     depth_scale: 0.001      # metres per 16UC1 unit (D400 series: millimetres)
     log_period_s: 2.0       # at most one log line per kind of dropped frame per period
+    max_in_flight: 1        # frames awaiting their trajectory (or empty mask) at most; 0 = all
+    in_flight_timeout_s: 0.5  # a frame with no result after this long stops counting
     sync:
       slop_s: 0.015         # colour/depth/info of one frameset within 15 ms; sets are ~33 ms apart
       queue_size: 10        # messages held per stream while waiting for partners

@@ -11,13 +11,27 @@ A frame that cannot be used (wrong encoding, sizes that differ, depth not aligne
 camera info that is no pinhole, depth with no reading at all, a partner that never came) is
 dropped with a throttled log line naming the reason; the node keeps serving. NaN/inf depth
 readings become 0 ("no reading") and are counted in a throttled warning.
+
+Flow control (``max_in_flight``, beyond the paper). A 30 Hz camera gives the perception chain
+more frames than two CPU cores can segment and infer. Forwarded all, each stage stays busy, a
+new frame waits for the one before it, and ``segmentation`` and ``inference`` compete for the
+cores: each takes twice as long as alone. So at most ``max_in_flight`` forwarded frames are
+awaiting their result. A frame's result is its trajectory on ``/ptpnet/trajectory``, or its
+empty ``/ptpnet/mask`` (no shoe: no trajectory comes). A frame that finds the limit reached waits,
+and a newer one replaces it. Once a result comes back, the waiting frame goes out. A frame
+without a result after ``in_flight_timeout_s`` stops counting: it was dropped downstream. The
+gate only acts while both topics have a publisher. Ingest alone, or ingest with segmentation
+alone, forwards every frame. ``max_in_flight:=0`` forwards every frame always: the throughput
+of the chain for its latency.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -64,6 +78,15 @@ class IngestConfig:
         "description": "shortest time between two log lines about one kind of dropped frame, "
                        "seconds",
         "range": (0.0, 3600.0)})
+    max_in_flight: int = field(default=1, metadata={
+        "description": "forwarded frames awaiting their result (a trajectory, or an empty "
+                       "mask) at most; a frame beyond waits, the newest replacing it (see the "
+                       "module docstring). 0: forward every frame",
+        "range": (0, 100)})
+    in_flight_timeout_s: float = field(default=0.5, metadata={
+        "description": "a forwarded frame without a result after this long stops counting as "
+                       "in flight, seconds",
+        "range": (0.01, 60.0)})
     sync: SyncConfig = field(default_factory=SyncConfig)
 
     def __post_init__(self) -> None:
@@ -72,6 +95,13 @@ class IngestConfig:
                               f"{self.depth_scale!r}")
         if not 0.0 <= self.log_period_s <= 3600.0:
             raise ConfigError(f"log_period_s must be in [0, 3600] s, got {self.log_period_s!r}")
+        if isinstance(self.max_in_flight, bool) or not isinstance(self.max_in_flight, int) \
+                or not 0 <= self.max_in_flight <= 100:
+            raise ConfigError(f"max_in_flight must be an integer in [0, 100], got "
+                              f"{self.max_in_flight!r}")
+        if not 0.01 <= self.in_flight_timeout_s <= 60.0:
+            raise ConfigError(f"in_flight_timeout_s must be in [0.01, 60] s, got "
+                              f"{self.in_flight_timeout_s!r}")
 
 
 class FrameError(PtpnetError, ValueError):
@@ -164,15 +194,99 @@ class RgbdIngestNode(Node):
             qos.CameraSubscription(self, CameraInfo, "/camera/camera/color/camera_info",
                                    lambda m: self._on_message("camera_info", m)),
         ]
+        # Flow control: forwarded frames awaiting a result (stamp ns -> monotonic send time),
+        # the frame waiting for a free slot, and the results heard.
+        self.in_flight: dict[int, float] = {}
+        self.waiting: dict | None = None
+        self.frames_replaced = 0
+        self.frames_timed_out = 0
+        self._gate_checked = -np.inf
+        self._gate_open = False
+        self.result_subs = []
+        if self.config.max_in_flight:
+            self.result_subs = [
+                qos.create_subscription(self, PoseArray, "/ptpnet/trajectory",
+                                        self._on_trajectory, qos.LATCHED),
+                qos.create_subscription(self, Image, "/ptpnet/mask", self._on_mask, qos.IMAGE),
+            ]
+        flow = (f"at most {self.config.max_in_flight} frame(s) in flight" if
+                self.config.max_in_flight else "every frame forwarded")
         self.get_logger().info(
             f"pairing colour, depth and camera info within {self.config.sync.slop_s * 1e3:.1f} "
-            f"ms; depth scale {self.config.depth_scale} m/unit")
+            f"ms; depth scale {self.config.depth_scale} m/unit; {flow}")
 
     def _on_message(self, stream: str, msg: Image | CameraInfo) -> None:
         result = self.sync.add(stream, stamp_to_ns(msg.header.stamp), msg)
         self._log_dropped(result)
         if result.group is not None:
-            self._publish(result.group)
+            self._offer(result.group)
+
+    # -- flow control -------------------------------------------------------------------------
+
+    def _gated(self) -> bool:
+        """Whether the flow control acts: it is on and both result topics have a publisher
+        (looked up at most once a second)."""
+        if not self.config.max_in_flight:
+            return False
+        now = time.monotonic()
+        if now - self._gate_checked >= 1.0:
+            self._gate_checked = now
+            self._gate_open = all(self.count_publishers(sub.topic_name) > 0
+                                  for sub in self.result_subs)
+        return self._gate_open
+
+    def _offer(self, group: dict) -> None:
+        """Forward a synchronised frame now, or keep it as the waiting frame."""
+        if not self._gated():
+            self._publish(group)
+            return
+        self._expire()
+        if len(self.in_flight) < self.config.max_in_flight:
+            self._forward(group)
+            return
+        if self.waiting is not None:
+            self.frames_replaced += 1
+        self.waiting = group
+
+    def _forward(self, group: dict) -> None:
+        if self._publish(group):
+            self.in_flight[stamp_to_ns(group["color"].header.stamp)] = time.monotonic()
+
+    def _expire(self) -> None:
+        now = time.monotonic()
+        timeout = self.config.in_flight_timeout_s
+        for stamp_ns, sent in list(self.in_flight.items()):
+            if now - sent > timeout:
+                del self.in_flight[stamp_ns]
+                self.frames_timed_out += 1
+                self.log.report("no_result", f"no trajectory or empty mask came back for the "
+                                             f"frame stamped {stamp_ns} within {timeout:g} s: "
+                                             "segmentation or inference dropped it; the next "
+                                             "frame goes out", level="info")
+
+    def _done(self, stamp_ns: int) -> None:
+        """A forwarded frame's result came back: the waiting frame may go."""
+        if self.in_flight.pop(stamp_ns, None) is None:
+            return
+        self._expire()
+        if self.waiting is not None and len(self.in_flight) < self.config.max_in_flight:
+            group, self.waiting = self.waiting, None
+            self._forward(group)
+
+    def _on_trajectory(self, msg: PoseArray) -> None:
+        self._done(stamp_to_ns(msg.header.stamp))
+
+    def _on_mask(self, msg: Image) -> None:
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if stamp_ns not in self.in_flight:
+            return
+        try:
+            mask = msg_to_image(msg, ("mono8",))
+        except ImageConversionError:
+            return  # not ours to judge: the frame's slot frees at the timeout
+        # A non-empty mask's frame goes on to inference; only an empty one ends there.
+        if not mask.any():
+            self._done(stamp_ns)
 
     def _log_dropped(self, result: SyncResult) -> None:
         for d in result.dropped:
@@ -180,13 +294,14 @@ class RgbdIngestNode(Node):
             if d.stream == "color" or d.reason in ("late", "duplicate"):
                 self.log.report(f"sync_{d.reason}", f"frame dropped: {d.describe()}")
 
-    def _publish(self, group: dict) -> None:
+    def _publish(self, group: dict) -> bool:
+        """Check, convert and publish one frame; False when it was dropped."""
         color, depth, info = group["color"], group["depth"], group["camera_info"]
         try:
             frame = ingest_frame(color, depth, info, self.config.depth_scale)
         except FrameError as exc:
             self.log.report(exc.reason, f"frame dropped: {exc}", level="error")
-            return
+            return False
         if frame.non_finite:
             self.log.report("non_finite", f"{frame.non_finite} NaN/inf depth readings set to 0 "
                                           "(no reading)")
@@ -196,6 +311,7 @@ class RgbdIngestNode(Node):
                                             frame_id))
         self.pub_info.publish(restamp_camera_info(info, stamp, frame_id))
         self.frames_out += 1
+        return True
 
 
 def main(args=None) -> int:

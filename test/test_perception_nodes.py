@@ -208,6 +208,9 @@ def test_ingest_converts_and_keeps_the_colour_stamp(rig_of, frame):
         np.testing.assert_allclose(msg_to_image(depth_msg), expected, rtol=1e-6)
         np.testing.assert_array_equal(np.reshape(info.k, (3, 3)), frame.camera.K)
     assert rig.node.frames_out == 3 and not rig.node.log.counts
+    # No segmentation or inference in the graph: the flow control (on by default) stands
+    # aside and every frame goes out at once.
+    assert rig.node.config.max_in_flight == 1 and not rig.node.in_flight
 
 
 @pytest.mark.xfail(reason="known bug, open: in the full suite on a fresh clone the switch to "
@@ -300,9 +303,105 @@ def test_ingest_refuses_bad_parameters(ros_context):
                                r"\[1e-06, 1.0\]"),
         ({"sync.queue_size": 0}, r"parameter 'sync.queue_size' = 0 is out of range"),
         ({"depth_scale": 1}, r"parameter 'depth_scale' must be a double, got 1"),
+        ({"max_in_flight": -1}, r"parameter 'max_in_flight' = -1 is out of range"),
+        ({"in_flight_timeout_s": 0.0}, r"parameter 'in_flight_timeout_s' = 0.0 is out of range"),
     ]:
         with pytest.raises(ParameterError, match=pattern):
             RgbdIngestNode(context=ros_context, parameter_overrides=as_overrides(overrides))
+
+
+class DownstreamProbe:
+    """Stands in for segmentation and inference: publishes their results, so that the ingest's
+    flow control acts (it only does while both topics have a publisher)."""
+
+    def __init__(self, rig, matched: bool = True) -> None:
+        # matched: the rig waits for the node to subscribe (it does only with flow control).
+        create = rig.publisher if matched else rig.probe.create_publisher
+        self.rig = rig
+        self.trajectory = create(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
+        self.mask = create(Image, "/ptpnet/mask", qos.IMAGE)
+
+    def trajectory_for(self, k: int) -> None:
+        msg = PoseArray()
+        msg.header.stamp = stamp(k)
+        msg.header.frame_id = FRAME
+        self.trajectory.publish(msg)
+
+    def mask_for(self, frame, k: int, shoe: bool) -> None:
+        mask = (frame.mask if shoe else np.zeros_like(frame.mask)).astype(np.uint8) * 255
+        self.mask.publish(image_to_msg(mask, "mono8", stamp(k), FRAME))
+
+    def idle(self, seconds: float = 0.3) -> None:
+        """Spin for a while (to see that nothing more comes out)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rig.executor.spin_once(timeout_sec=0.02)
+
+
+def stamps_of(msgs) -> list[int]:
+    return [stamp_to_ns(m.header.stamp) for m in msgs]
+
+
+def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
+    """With segmentation and inference in the graph, one frame at a time goes down the chain;
+    the newest frame waits for its result and goes out as soon as it comes back."""
+    from ptpnet_ros.rgbd_ingest import RgbdIngestNode
+
+    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0})
+    downstream = DownstreamProbe(rig)
+    probe = IngestProbe(rig)
+    probe.send(camera_msgs(frame, 0))
+    probe.wait_outputs(1)
+    probe.send(camera_msgs(frame, 1))
+    probe.send(camera_msgs(frame, 2))
+    downstream.idle()
+    assert stamps_of(probe.gray) == [stamp_to_ns(stamp(0))], "frames 1, 2 must wait"
+    # A result for a frame that is not in flight, and a shoe mask (the frame goes on to
+    # inference), free nothing.
+    downstream.trajectory_for(1)
+    downstream.mask_for(frame, 0, shoe=True)
+    downstream.idle()
+    assert len(probe.gray) == 1
+    # Frame 0's trajectory: the newest waiting frame goes, the one it replaced never does.
+    downstream.trajectory_for(0)
+    probe.wait_outputs(2)
+    assert stamps_of(probe.gray) == [stamp_to_ns(stamp(k)) for k in (0, 2)]
+    assert rig.node.frames_replaced == 1
+    # An empty mask is a result too: no trajectory will come for that frame.
+    downstream.mask_for(frame, 2, shoe=False)
+    downstream.idle()
+    probe.send(camera_msgs(frame, 3))
+    probe.wait_outputs(3)
+    assert stamps_of(probe.gray)[-1] == stamp_to_ns(stamp(3))
+    assert stamps_of(probe.depth_out) == stamps_of(probe.gray) == stamps_of(probe.info_out)
+    assert rig.node.frames_timed_out == 0
+
+
+def test_ingest_frees_a_frame_whose_result_never_comes(rig_of, frame):
+    from ptpnet_ros.rgbd_ingest import RgbdIngestNode
+
+    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 0.2})
+    DownstreamProbe(rig)
+    probe = IngestProbe(rig)
+    probe.send(camera_msgs(frame, 0))
+    probe.wait_outputs(1)
+    threading.Event().wait(0.3)
+    probe.send(camera_msgs(frame, 1))
+    probe.wait_outputs(2)
+    assert rig.node.frames_timed_out == 1 and "no_result" in rig.node.log.counts
+
+
+def test_ingest_forwards_every_frame_without_flow_control(rig_of, frame):
+    from ptpnet_ros.rgbd_ingest import RgbdIngestNode
+
+    rig = rig_of(RgbdIngestNode, {"max_in_flight": 0})
+    DownstreamProbe(rig, matched=False)
+    probe = IngestProbe(rig)
+    for k in range(3):
+        probe.send(camera_msgs(frame, k))
+        probe.wait_outputs(k + 1)
+    assert not rig.node.result_subs
+    assert rig.node.frames_replaced == 0 and not rig.node.in_flight
 
 
 # --- segmentation ----------------------------------------------------------------------------
