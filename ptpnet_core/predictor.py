@@ -17,7 +17,7 @@ from ptpnet_core import se3
 from ptpnet_core.checkpoint import build_model, load_checkpoint
 from ptpnet_core.errors import CameraError, PtpnetError
 from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig, prepare_inputs
-from ptpnet_core.models.unet import UNet, UNetConfig
+from ptpnet_core.models.unet import UNet, UNetConfig, fold_batch_norm
 from ptpnet_core.preprocess import check_images, preprocess_unet
 
 
@@ -150,7 +150,8 @@ class MaskPredictor:
     """One unmasked RGB-D frame → the shoe mask at the frame's full resolution.
 
     :param model: a ``UNet`` (its ``config`` fixes the reduced input size and normalisation);
-        taken over like ``TrajectoryPredictor``'s.
+        taken over like ``TrajectoryPredictor``'s, and its BatchNorms folded into the
+        convolutions (``models.unet.fold_batch_norm``): it is for inference from then on.
     :param device: ``"cpu"`` (default) or ``"cuda"``.
     :param threshold: probability above which a pixel is shoe.
     """
@@ -162,7 +163,7 @@ class MaskPredictor:
         if not 0.0 < threshold < 1.0:
             raise InferenceError(f"threshold must be a probability in (0, 1), got {threshold}")
         self.device = resolve_device(device)
-        self.model = _prepare(model, self.device)
+        self.model = _prepare(fold_batch_norm(model), self.device)
         self.config: UNetConfig = model.config
         self.logit_threshold = float(np.log(threshold / (1.0 - threshold)))
 

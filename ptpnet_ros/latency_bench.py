@@ -9,7 +9,8 @@ bench measures, from each frame's stamp (its ``camera_info`` carries it) to the 
 * ``image_to_trajectory_ms``: to ``/ptpnet/trajectory``; ``image_to_robot_ms``: to
   ``/ptpnet/trajectory_robot`` (median, p95);
 * whether inference keeps up: output rate, frames that got no trajectory (dropped by design
-  when the network is busy: the newest frame replaces the waiting one), and the latency trend
+  while the chain is busy: the newest frame replaces the waiting one, in ``rgbd_ingest`` with
+  its flow control, in ``inference`` without), and the latency trend
   (median of the first third of the frames against the last third; a growing backlog shows as
   a growing latency);
 * ``stages_ms``: where the time goes, for the frames that got a trajectory: the median time
@@ -21,6 +22,8 @@ bench measures, from each frame's stamp (its ``camera_info`` carries it) to the 
   whenever the streamer is idle; only accepted (reachable) trajectories give a figure, and the
   refusals are counted with the first reason (an untrained network's trajectories are mostly
   out of reach).
+
+``params`` repeats the ``--param`` overrides the nodes ran with.
 
 Arrival times are taken by this process's clock, which on one machine is the clock that stamped
 the frames.
@@ -234,6 +237,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     span_s = (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else math.nan
     return {
         "frames": len(stamps),
+        "params": list(args.param),
         "camera_rate_hz": (len(stamps) - 1) / span_s if span_s > 0 else None,
         "trajectories": len(out),
         "output_rate_hz": len(out) / span_s if span_s > 0 else None,

@@ -164,6 +164,34 @@ def test_unet_output_is_one_logit_per_input_pixel(size, base, levels):
     assert out.shape == (2, 1, *size)
 
 
+def test_folding_the_unets_batch_norms_keeps_its_logits():
+    import copy
+
+    from ptpnet_core.models.unet import fold_batch_norm
+
+    torch.manual_seed(3)
+    net = UNet(UNetConfig(input_size=(48, 64), base_channels=8, levels=3))
+    # Statistics and affines far from the identity, as training leaves them.
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-1.0, 1.0)
+            m.running_var.uniform_(0.2, 3.0)
+            m.weight.data.uniform_(0.5, 2.0)
+            m.bias.data.uniform_(-0.5, 0.5)
+    net.eval()
+    x = torch.rand(2, 2, 48, 64)
+    with torch.inference_mode():
+        reference = net(x)
+    folded = fold_batch_norm(copy.deepcopy(net))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    with torch.inference_mode():
+        out = folded(x)
+    assert float((out - reference).abs().max()) < 1e-4 * float(reference.abs().max())
+    again = fold_batch_norm(folded)
+    with torch.inference_mode():
+        assert torch.equal(again(x), out)
+
+
 @pytest.mark.parametrize("bad, message", [
     ({"input_size": (250, 320)}, "divisible by 2\\^\\(levels-1\\) = 8"),
     ({"levels": 1}, "levels must be at least 2"),

@@ -75,6 +75,32 @@ class DoubleConv(nn.Sequential):
         )
 
 
+@torch.no_grad()
+def fold_batch_norm(model: UNet) -> UNet:
+    """Fold every BatchNorm of ``model`` into the convolution before it, in place, for
+    inference: the running statistics and affine become the convolution's weight scale and
+    bias, and the BatchNorm an identity (what TensorRT and ``torch.fx``'s fuse do). The logits
+    are the unfolded model's in eval mode, up to float rounding; one pass over the activations
+    fewer per layer. Training needs the unfolded model.
+
+    :returns: ``model``, put in eval mode. Folding a folded model changes nothing.
+    """
+    model.eval()
+    for block in [m for m in model.modules() if isinstance(m, DoubleConv)]:
+        for i in range(len(block) - 1):
+            conv, bn = block[i], block[i + 1]
+            if not (isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d)):
+                continue
+            scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+            bias = bn.bias - bn.running_mean * scale
+            if conv.bias is not None:
+                bias = bias + conv.bias * scale
+            conv.weight.mul_(scale.reshape(-1, 1, 1, 1))
+            conv.bias = nn.Parameter(bias)
+            block[i + 1] = nn.Identity()
+    return model
+
+
 class UNet(nn.Module):
     """Mask logits from the stacked image: ``(B, 2, H, W)`` (gray, depth) → ``(B, 1, H, W)``.
 
