@@ -77,6 +77,7 @@ completion:
   min_unet_px: 5             # UNet mask pixels a blob needs to be the shoe
   component_fraction: 1.0    # ... and this fraction of the top blob's count (1: that one only)
   close_px: 2                # closing of the shoe's blob
+  table_hole_fraction: 0.5    # a hole this much table is the opening, not filled
   invalid_grow_px: 2         # pixels without a reading this close join the blob
   lost_fraction: 0.6         # a UNet mask under this fraction of the blob lost the shoe
   max_blob_fraction: 0.3     # a blob over this share of the image is no shoe: no completion

@@ -25,8 +25,12 @@ How (all on the frame's pixels; nothing here knows the shoe's model):
    sees no shoe, its mask is returned unchanged (an empty mask stays empty). The components
    are closed by ``close_px``, their holes filled, and the pixels without a depth reading
    within ``invalid_grow_px`` of them (the D435's band at depth jumps) joined to them: the
-   blob. A blob over ``max_blob_fraction`` of the image is no shoe (the plane found was a floor
-   under the table, say): the UNet's mask is returned unchanged.
+   blob. A hole is filled unless ``table_hole_fraction`` of its pixels read the table (less
+   than ``min_height_m`` above it). Such a hole is the table seen through the shoe's opening,
+   where the hook goes (a boot's shaft: 2–7 % of its blob). The inside of a shoe, which the
+   D435 mostly does not read (a high heel's footbed), is filled. A blob over
+   ``max_blob_fraction`` of the image is no shoe (the plane found was a floor under the table,
+   say): the UNet's mask is returned unchanged.
 4. The mask: where the UNet kept less than ``lost_fraction`` of the blob's area it lost the
    shoe, and the mask is the blob plus the UNet's pixels within ``near_px`` of it; otherwise
    the UNet's own outline is kept, its pixels farther than ``near_px`` from the blob are
@@ -95,6 +99,10 @@ class CompletionConfig:
     close_px: int = field(default=2, metadata={
         "description": "morphological closing of the shoe's components, pixels",
         "range": (0, 20)})
+    table_hole_fraction: float = field(default=0.5, metadata={
+        "description": "a hole in the shoe's components is filled unless this fraction of its "
+                       "pixels read the table (the table seen through the shoe's opening); "
+                       "above 1: every hole is filled", "range": (0.0, 1.01)})
     invalid_grow_px: int = field(default=2, metadata={
         "description": "pixels without a depth reading this close to the shoe join it, pixels",
         "range": (0, 20)})
@@ -203,6 +211,28 @@ def _erode(mask: np.ndarray, px: int) -> np.ndarray:
     # border_value 1: the image border is not an edge of the shoe.
     return (ndimage.binary_erosion(mask, _EIGHT, iterations=px, border_value=1) if px > 0
             else mask)
+
+
+def _fill_holes_but_the_table(blob: np.ndarray, depth: np.ndarray, valid: np.ndarray,
+                              camera: PinholeCamera, plane: np.ndarray, origin: tuple[int, int],
+                              config: CompletionConfig) -> np.ndarray:
+    """``blob`` (a crop at ``origin`` (row, col) of the frame) with its holes filled, except
+    those where ``table_hole_fraction`` of the pixels read the table."""
+    holes = ndimage.binary_fill_holes(blob) & ~blob
+    labels, count = ndimage.label(holes, _EIGHT)
+    if count == 0:
+        return blob
+    rows, cols = np.nonzero(holes)
+    z = depth[rows, cols]
+    height = z * (plane[0] * (cols + origin[1] - camera.cx) / camera.fx
+                  + plane[1] * (rows + origin[0] - camera.cy) / camera.fy + plane[2]) + plane[3]
+    table = valid[rows, cols] & (height < config.min_height_m)
+    hole = labels[rows, cols]
+    on_table = np.bincount(hole, weights=table, minlength=count + 1)
+    size = np.bincount(hole, minlength=count + 1)
+    fill = on_table < config.table_hole_fraction * np.maximum(size, 1)
+    fill[0] = False
+    return blob | fill[labels]
 
 
 @dataclass(frozen=True, eq=False)
@@ -328,7 +358,9 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     blob = np.isin(labels[crop], keep)
     if config.close_px > 0:
         blob = _erode(_dilate(blob, config.close_px), config.close_px)
-    blob = ndimage.binary_fill_holes(blob)
+    blob = _fill_holes_but_the_table(blob, depth[crop], valid[crop],
+                                     PinholeCamera.from_K(K, width, height), plane, (r0, c0),
+                                     config)
     blob |= _dilate(blob, config.invalid_grow_px) & ~valid[crop]
     if blob.sum() > config.max_blob_fraction * unet.size:
         return unchanged(f"the object the UNet points at covers {blob.sum() / unet.size:.0%} "

@@ -61,6 +61,7 @@ def scene(boxes: list[tuple[float, float, float, float, float]], sigma: float = 
 
 SHOE = (-0.05, 0.05, 0.50, 0.75, 0.09)        # 10 × 25 cm, 9 cm tall, ~0.75 m away
 DISTRACTOR = (0.12, 0.20, 0.55, 0.63, 0.12)
+SHOE_FAR = (-0.05, 0.05, 0.80, 0.92, 0.06)    # a block beyond the ring, apart from it
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -105,6 +106,37 @@ def test_a_good_unet_mask_keeps_its_outline_and_loses_a_false_blob():
     # Where the UNet had it right, its outline stands: every pixel it kept on the shoe stays.
     assert (result.mask >= (unet & shoe)).all()
     assert iou(result.mask, shoe) > iou(unet, shoe)
+
+
+def test_the_table_seen_through_the_shoe_stays_out_but_speckle_is_filled():
+    """A collar seen from above encloses the table (where the hook goes): that hole in the
+    blob is no shoe. A patch inside the shoe without depth readings is."""
+    from scipy import ndimage
+
+    x0, x1, y0, y1, wall, top = -0.06, 0.06, 0.50, 0.72, 0.015, 0.04
+    walls = [(x0, x1, y0, y0 + wall, top), (x0, x1, y1 - wall, y1, top),
+             (x0, x0 + wall, y0, y1, top), (x1 - wall, x1, y0, y1, top)]
+    depth, masks = scene([*walls, SHOE_FAR])
+    ring = np.logical_or.reduce(masks[:4])
+    gap = ndimage.binary_fill_holes(ring) & ~ring
+    assert gap.sum() > 200, "the scene must show the table inside the ring"
+    block = masks[4]
+    # No reading on a 7 x 7 patch of the far block (a dark insole, say), nor from the UNet.
+    r, c = np.argwhere(ndimage.binary_erosion(block, iterations=6)).mean(axis=0).astype(int)
+    patch = (slice(r - 3, r + 4), slice(c - 3, c + 4))
+    depth[patch] = 0.0
+    shoe = ring | block
+    unet = ndimage.binary_erosion(ring) | ndimage.binary_erosion(block)
+    unet[patch] = False
+    config = CompletionConfig(component_fraction=0.0)
+    result = complete_mask(logits_of(unet), depth, K, config)
+    assert result.applied and not result.replaced
+    assert not (result.mask & ndimage.binary_erosion(gap, iterations=2)).any()
+    assert result.mask[patch].all()
+    assert iou(result.mask, shoe) > iou(unet, shoe)
+    # Every hole filled, as before 12-19: the table inside the ring became shoe.
+    filled = complete_mask(logits_of(unet), depth, K, replace(config, table_hole_fraction=1.01))
+    assert (filled.mask & gap).sum() > 0.5 * gap.sum()
 
 
 def test_no_unet_evidence_leaves_an_empty_mask_empty():
