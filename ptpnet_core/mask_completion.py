@@ -213,23 +213,18 @@ def _erode(mask: np.ndarray, px: int) -> np.ndarray:
             else mask)
 
 
-def _fill_holes_but_the_table(blob: np.ndarray, depth: np.ndarray, valid: np.ndarray,
-                              camera: PinholeCamera, plane: np.ndarray, origin: tuple[int, int],
+def _fill_holes_but_the_table(blob: np.ndarray, height: np.ndarray, valid: np.ndarray,
                               config: CompletionConfig) -> np.ndarray:
-    """``blob`` (a crop at ``origin`` (row, col) of the frame) with its holes filled, except
-    those where ``table_hole_fraction`` of the pixels read the table."""
+    """``blob`` with its holes filled, except those where ``table_hole_fraction`` of the pixels
+    read the table (a reading less than ``min_height_m`` above it; ``height`` of the raw
+    depth, ``valid`` where there is a reading, all three one crop)."""
     holes = ndimage.binary_fill_holes(blob) & ~blob
     labels, count = ndimage.label(holes, _EIGHT)
     if count == 0:
         return blob
-    rows, cols = np.nonzero(holes)
-    z = depth[rows, cols]
-    height = z * (plane[0] * (cols + origin[1] - camera.cx) / camera.fx
-                  + plane[1] * (rows + origin[0] - camera.cy) / camera.fy + plane[2]) + plane[3]
-    table = valid[rows, cols] & (height < config.min_height_m)
-    hole = labels[rows, cols]
-    on_table = np.bincount(hole, weights=table, minlength=count + 1)
-    size = np.bincount(hole, minlength=count + 1)
+    table = valid & (height < config.min_height_m)
+    on_table = ndimage.sum_labels(table, labels, np.arange(count + 1))
+    size = np.bincount(labels.ravel(), minlength=count + 1)
     fill = on_table < config.table_hole_fraction * np.maximum(size, 1)
     fill[0] = False
     return blob | fill[labels]
@@ -244,6 +239,8 @@ class TableObjects:
     :param count: the number of components.
     :param valid: (H, W) bool, the pixels with a depth reading.
     :param reason: why there is no plane (empty when there is one).
+    :param slope: (H, W) n·ray of each pixel's ray (z = 1): a depth z there stands
+        ``z·slope + d`` above the plane; None without a plane.
     """
 
     plane: np.ndarray | None
@@ -251,6 +248,7 @@ class TableObjects:
     count: int
     valid: np.ndarray
     reason: str = ""
+    slope: np.ndarray | None = None
 
 
 def find_table_objects(depth_m: np.ndarray, K: np.ndarray,
@@ -302,7 +300,7 @@ def find_table_objects(depth_m: np.ndarray, K: np.ndarray,
     candidates = known & (above >= config.min_height_m) & (above <= config.max_height_m)
     candidates = ndimage.binary_opening(candidates, _EIGHT)
     labels, count = ndimage.label(candidates, _EIGHT)
-    return TableObjects(plane, labels, int(count), valid)
+    return TableObjects(plane, labels, int(count), valid, slope=slope)
 
 
 def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
@@ -358,9 +356,8 @@ def complete_mask(logits: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     blob = np.isin(labels[crop], keep)
     if config.close_px > 0:
         blob = _erode(_dilate(blob, config.close_px), config.close_px)
-    blob = _fill_holes_but_the_table(blob, depth[crop], valid[crop],
-                                     PinholeCamera.from_K(K, width, height), plane, (r0, c0),
-                                     config)
+    raw_height = depth[crop] * table.slope[crop] + plane[3]
+    blob = _fill_holes_but_the_table(blob, raw_height, valid[crop], config)
     blob |= _dilate(blob, config.invalid_grow_px) & ~valid[crop]
     if blob.sum() > config.max_blob_fraction * unet.size:
         return unchanged(f"the object the UNet points at covers {blob.sum() / unet.size:.0%} "

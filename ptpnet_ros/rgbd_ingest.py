@@ -95,13 +95,6 @@ class IngestConfig:
                               f"{self.depth_scale!r}")
         if not 0.0 <= self.log_period_s <= 3600.0:
             raise ConfigError(f"log_period_s must be in [0, 3600] s, got {self.log_period_s!r}")
-        if isinstance(self.max_in_flight, bool) or not isinstance(self.max_in_flight, int) \
-                or not 0 <= self.max_in_flight <= 100:
-            raise ConfigError(f"max_in_flight must be an integer in [0, 100], got "
-                              f"{self.max_in_flight!r}")
-        if not 0.01 <= self.in_flight_timeout_s <= 60.0:
-            raise ConfigError(f"in_flight_timeout_s must be in [0.01, 60] s, got "
-                              f"{self.in_flight_timeout_s!r}")
 
 
 class FrameError(PtpnetError, ValueError):
