@@ -65,6 +65,10 @@ _GOAL_END_FRACTION = 0.9
 _DONE_M = 2e-4
 #: ... or when the best shortfall has not improved by _DONE_M for this many rounds.
 _PATIENCE = 8
+#: Beyond the clearance, how far the spheres' unshifted distances are looked up exactly
+#: (metres); a sphere farther than this is only looked up again once a shift could bring it
+#: within the clearance.
+_LOOKUP_MARGIN_M = 0.006
 
 
 @dataclass(frozen=True)
@@ -224,6 +228,12 @@ def _waypoint_shifts(push: np.ndarray, edge: np.ndarray, wa: np.ndarray, wb: np.
     return total
 
 
+def _may_intrude(d0: np.ndarray, moved_m: np.ndarray, limit_m: float) -> np.ndarray:
+    """Which spheres can be within ``limit_m`` of a point: those whose unshifted distance
+    ``d0`` (a lower bound beyond the lookup margin), less the most they have moved, is."""
+    return d0 - moved_m < limit_m
+
+
 def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
                       K: np.ndarray, hook, config: RefineConfig) -> Refinement:
     """Shift the approach waypoints of a predicted trajectory clear of the visible surface
@@ -290,14 +300,30 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     counts = ~((edge == goal - 1) & (frac > _GOAL_END_FRACTION))
     pushes = counts | (movable > goal)
 
+    # Each sphere's distance to the points before any shift, exact up to limit + the margin
+    # (the margin beyond it). A shift moves a sphere by at most wa·|δ_i| + wb·|δ_i+1|, so a
+    # round only looks up the spheres whose distance minus that could fall below the limit:
+    # the same answers as looking up every sphere, for a fraction of the queries.
+    reach_m = limit + _LOOKUP_MARGIN_M
+    d0 = tree.query(X0, distance_upper_bound=reach_m)[0]
+    d0 = np.minimum(d0, reach_m)
+
     def intrusion(shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sphere centres with waypoint i shifted by shift[i], their shortfall below the
-        clearance (0 when clear) and their nearest visible point."""
+        clearance (0 when clear) and their nearest visible point (``len(points)``: none
+        within the limit)."""
         full = np.zeros((goal + 1, 3))
         full[:movable] = shift
         X = X0 + wa[:, None] * full[edge] + wb[:, None] * full[ib]
-        d, j = tree.query(X, distance_upper_bound=limit)
-        return X, np.where(np.isfinite(d), limit - d, 0.0), j
+        moved = np.linalg.norm(full, axis=1)
+        look = _may_intrude(d0, wa * moved[edge] + wb * moved[ib], limit)
+        short = np.zeros(len(X))
+        nearest = np.full(len(X), len(points))
+        if look.any():
+            d, j = tree.query(X[look], distance_upper_bound=limit)
+            short[look] = np.where(np.isfinite(d), limit - d, 0.0)
+            nearest[look] = j
+        return X, short, nearest
 
     shift = np.zeros((movable, 3))
     X, short, nearest = intrusion(shift)

@@ -157,6 +157,40 @@ def test_the_refinement_never_makes_its_own_measure_worse(hook):
     assert applied >= 3
 
 
+def test_looking_up_only_the_spheres_a_shift_can_bring_near_changes_no_answer(hook,
+                                                                            monkeypatch):
+    # The rounds look up only spheres whose unshifted distance, less how far the shifts can
+    # have moved them, is within the clearance. Looking up every sphere every round (the
+    # unpruned refinement) gives every answer the same: approaches through a wall, pushed
+    # toward a block that stands in front of it.
+    import ptpnet_core.refine as refine
+
+    rng = np.random.default_rng(11)
+    config = RefineConfig()
+    cols = np.arange(W)[None, :]
+    cases = []
+    for _ in range(12):
+        depth, mask = wall()
+        # A block standing in front of the wall beside the approach's end: the pushes off
+        # the wall move the finger toward the camera, near the block's face, whose points
+        # start out of the spheres' reach.
+        block = cols >= rng.integers(100, 116)
+        depth = np.where(block, depth - rng.uniform(0.012, 0.03), depth)
+        depth = (depth + rng.normal(0.0, 0.001, depth.shape)).astype(np.float32)
+        T = trajectory(WALL_Z - rng.uniform(0.001, 0.006))
+        T[:-2, :3, 3] += rng.normal(0.0, 0.003, (len(T) - 2, 3))
+        cases.append((T, depth, mask))
+    pruned = [refine_trajectory(T, d, m, K, hook, config) for T, d, m in cases]
+    monkeypatch.setattr(refine, "_may_intrude",
+                        lambda d0, moved, limit: np.ones(len(d0), dtype=bool))
+    full = [refine_trajectory(T, d, m, K, hook, config) for T, d, m in cases]
+    assert sum(r.applied for r in full) >= 3
+    for a, b in zip(pruned, full, strict=True):
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+        assert (a.applied, a.iterations, a.intrusion_before_m, a.intrusion_after_m) == \
+            (b.applied, b.iterations, b.intrusion_before_m, b.intrusion_after_m)
+
+
 def test_bad_inputs_are_named(hook):
     depth, mask = wall()
     T = trajectory(WALL_Z - 0.003)
