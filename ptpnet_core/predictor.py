@@ -8,6 +8,7 @@ pure ``nn.Module``s (``ptpnet_core.models``).
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 import torch
@@ -48,6 +49,50 @@ def _prepare(model: nn.Module, device: torch.device) -> nn.Module:
     return model.to(device).eval().to(memory_format=torch.channels_last)
 
 
+def _freeze_batch_one(model: nn.Module, examples: tuple[torch.Tensor, ...]
+                      ) -> torch.jit.ScriptModule | None:
+    """A TorchScript copy of ``model`` traced on ``examples`` (batch 1) and frozen, for the CPU;
+    None on another device or when tracing fails (the eager model then runs).
+
+    Why: at batch 1 on a CPU these small networks spend much of their time in Python, one
+    module call at a time. Traced and frozen, PtPNet's two compact streams ran in 3.7 ms
+    instead of 6.7 and the UNet in 9.2 ms instead of 10.2, with the same outputs to float
+    rounding (``ptpnet bench inference``). The trace is only valid for the examples' shapes
+    (the UNet's upsampling sizes become constants), so it is only used for those.
+
+    torch 2.13 (pinned) marks ``torch.jit.trace`` and ``freeze`` deprecated in favour of
+    ``torch.compile``, which on a CPU needs a C++ toolchain and tens of seconds per network at
+    every node start; should a later torch drop them, this returns None and the eager model
+    runs.
+    """
+    if examples[0].device.type != "cpu":
+        return None
+    try:
+        with warnings.catch_warnings():
+            # The traced branches (anchor present, its shape) are those of these examples.
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            with torch.no_grad():
+                return torch.jit.freeze(torch.jit.trace(model, examples))
+    except (AttributeError, RuntimeError, torch.jit.Error):
+        return None
+
+
+class _Runner:
+    """Runs a network: the frozen batch-1 copy for inputs of its traced shapes, the eager
+    model otherwise (batches, other sizes, other devices)."""
+
+    def __init__(self, model: nn.Module, examples: tuple[torch.Tensor, ...] | None) -> None:
+        self.model = model
+        self.frozen = None if examples is None else _freeze_batch_one(model, examples)
+        self.shapes = None if examples is None else [tuple(x.shape) for x in examples]
+
+    def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
+        if self.frozen is not None and [tuple(x.shape) for x in inputs] == self.shapes:
+            return self.frozen(*inputs)
+        return self.model(*inputs)
+
+
 def _to_input(x: np.ndarray, device: torch.device) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x))[None].to(device).contiguous(
         memory_format=torch.channels_last)
@@ -59,15 +104,27 @@ class TrajectoryPredictor:
     :param model: a ``PtPNet`` (its ``config`` fixes input size and normalisation). The
         predictor takes it over: it is put in eval mode and moved to ``device``, not copied.
     :param device: ``"cpu"`` (default) or ``"cuda"``.
+    :param freeze: on the CPU, run single frames through a TorchScript-frozen copy of the
+        network (``_freeze_batch_one``); its weights are those of the moment of construction.
     """
 
-    def __init__(self, model: PtPNet, device: str | torch.device = "cpu") -> None:
+    def __init__(self, model: PtPNet, device: str | torch.device = "cpu",
+                 freeze: bool = True) -> None:
         if not isinstance(model, PtPNet):
             raise InferenceError(f"TrajectoryPredictor needs a PtPNet, got "
                                  f"{type(model).__name__}")
         self.device = resolve_device(device)
         self.model = _prepare(model, self.device)
         self.config: PtPNetConfig = model.config
+        examples = None
+        if freeze:
+            h, w = self.config.input_size
+            image = torch.zeros(1, 1, h, w, device=self.device).contiguous(
+                memory_format=torch.channels_last)
+            examples = (image, image.clone())
+            if self.config.anchored:
+                examples += (torch.tensor([[0.0, 0.0, 0.7]], device=self.device),)
+        self._run = _Runner(self.model, examples)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike,
@@ -138,7 +195,8 @@ class TrajectoryPredictor:
         gray_t, depth_t = (torch.as_tensor(x, dtype=torch.float32).to(self.device).contiguous(
             memory_format=torch.channels_last) for x in (gray, depth))
         with torch.inference_mode():
-            raw = self.model(gray_t, depth_t, anchor_t).double().cpu().numpy()
+            inputs = (gray_t, depth_t) if anchor_t is None else (gray_t, depth_t, anchor_t)
+            raw = self._run(*inputs).double().cpu().numpy()
         if not np.isfinite(raw).all():
             raise InferenceError("the network produced NaN or inf; the weights are broken or the "
                                  "input is far outside the training range")
@@ -154,10 +212,12 @@ class MaskPredictor:
         convolutions (``models.unet.fold_batch_norm``): it is for inference from then on.
     :param device: ``"cpu"`` (default) or ``"cuda"``.
     :param threshold: probability above which a pixel is shoe.
+    :param freeze: on the CPU, run frames through a TorchScript-frozen copy of the network
+        (``_freeze_batch_one``), as ``TrajectoryPredictor`` does.
     """
 
     def __init__(self, model: UNet, device: str | torch.device = "cpu",
-                 threshold: float = 0.5) -> None:
+                 threshold: float = 0.5, freeze: bool = True) -> None:
         if not isinstance(model, UNet):
             raise InferenceError(f"MaskPredictor needs a UNet, got {type(model).__name__}")
         if not 0.0 < threshold < 1.0:
@@ -166,6 +226,12 @@ class MaskPredictor:
         self.model = _prepare(fold_batch_norm(model), self.device)
         self.config: UNetConfig = model.config
         self.logit_threshold = float(np.log(threshold / (1.0 - threshold)))
+        examples = None
+        if freeze:
+            h, w = self.config.input_size
+            examples = (torch.zeros(1, UNet.in_channels, h, w, device=self.device)
+                        .contiguous(memory_format=torch.channels_last),)
+        self._run = _Runner(self.model, examples)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str | torch.device = "cpu",
@@ -183,7 +249,7 @@ class MaskPredictor:
         x = preprocess_unet(gray_u8, depth_m, c.input_size, None, c.gray_divisor,
                             c.depth_divisor_m)
         with torch.inference_mode():
-            small = self.model(_to_input(x["image"], self.device))
+            small = self._run(_to_input(x["image"], self.device))
             full = nn.functional.interpolate(small, size=gray_u8.shape, mode="bilinear",
                                              align_corners=False)
         return full[0, 0].float().cpu()

@@ -336,6 +336,20 @@ def test_mask_predictor_returns_a_full_resolution_mask(tmp_path, shape):
     assert 0.3 < mask.mean() < 0.7
 
 
+def test_the_frozen_unet_answers_as_the_eager_one():
+    torch.manual_seed(5)
+    config = UNetConfig(input_size=(96, 128), base_channels=4, levels=3)
+    net = UNet(config).eval()
+    frozen = MaskPredictor(net)
+    assert frozen._run.frozen is not None
+    eager = MaskPredictor(UNet(config), freeze=False)
+    eager.model.load_state_dict(frozen.model.state_dict())
+    assert eager._run.frozen is None
+    gray, depth, _ = frame(np.random.default_rng(10), (240, 320))
+    np.testing.assert_allclose(frozen.logits(gray, depth).numpy(),
+                               eager.logits(gray, depth).numpy(), atol=1e-5)
+
+
 def test_mask_predictor_threshold_and_input_checks():
     net = UNet(UNetConfig(input_size=(32, 32), base_channels=4, levels=2))
     with pytest.raises(InferenceError, match="threshold must be a probability"):

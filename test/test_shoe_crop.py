@@ -170,3 +170,24 @@ def test_predictor_needs_k_for_an_anchored_model():
                                atol=1e-9)
     # Untrained, the head is near zero: the waypoints sit near the anchor, not the camera.
     assert np.linalg.norm(T[:, :3, 3] - [0.05, 0.02, 0.7], axis=1).max() < 0.5
+
+
+def test_the_frozen_network_answers_as_the_eager_one():
+    # On the CPU a single frame runs through a TorchScript-frozen copy of the network; it must
+    # give the eager network's trajectory, and a batch (not traced) runs eagerly.
+    torch.manual_seed(4)
+    model = PtPNet(PtPNetConfig.compact_crop(features=8, hidden=(16,)))
+    frozen = TrajectoryPredictor(model)
+    assert frozen._run.frozen is not None
+    eager = TrajectoryPredictor(PtPNet(model.config), freeze=False)
+    eager.model.load_state_dict(model.state_dict())
+    assert eager._run.frozen is None
+    gray, depth, mask = box_frame((0.05, 0.02, 0.7), 0.2)
+    np.testing.assert_allclose(frozen.predict(gray, depth, mask, CAMERA.K),
+                               eager.predict(gray, depth, mask, CAMERA.K), atol=1e-6)
+    x = prepare_inputs(model.config, torch.from_numpy(np.stack([gray, gray])),
+                       torch.from_numpy(np.stack([depth, depth])),
+                       torch.from_numpy(np.stack([mask, mask])), torch.from_numpy(CAMERA.K))
+    np.testing.assert_allclose(frozen.predict_preprocessed(x["gray"], x["depth"], x["anchor"]),
+                               eager.predict_preprocessed(x["gray"], x["depth"], x["anchor"]),
+                               atol=1e-6)
