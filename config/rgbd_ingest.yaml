@@ -8,6 +8,7 @@ rgbd_ingest:
     log_period_s: 2.0       # at most one log line per kind of dropped frame per period
     max_in_flight: 1        # frames awaiting their trajectory (or empty mask) at most; 0 = all
     in_flight_timeout_s: 0.5  # a frame with no result after this long stops counting
+    max_wait_s: 0.01        # a frame that waited longer for a free slot is dropped for the next
     sync:
       slop_s: 0.015         # colour/depth/info of one frameset within 15 ms; sets are ~33 ms apart
       queue_size: 10        # messages held per stream while waiting for partners

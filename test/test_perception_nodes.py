@@ -305,6 +305,7 @@ def test_ingest_refuses_bad_parameters(ros_context):
         ({"depth_scale": 1}, r"parameter 'depth_scale' must be a double, got 1"),
         ({"max_in_flight": -1}, r"parameter 'max_in_flight' = -1 is out of range"),
         ({"in_flight_timeout_s": 0.0}, r"parameter 'in_flight_timeout_s' = 0.0 is out of range"),
+        ({"max_wait_s": 2.0}, r"parameter 'max_wait_s' = 2.0 is out of range"),
     ]:
         with pytest.raises(ParameterError, match=pattern):
             RgbdIngestNode(context=ros_context, parameter_overrides=as_overrides(overrides))
@@ -347,7 +348,7 @@ def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
     the newest frame waits for its result and goes out as soon as it comes back."""
     from ptpnet_ros.rgbd_ingest import RgbdIngestNode
 
-    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0})
+    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0, "max_wait_s": 1.0})
     downstream = DownstreamProbe(rig)
     probe = IngestProbe(rig)
     probe.send(camera_msgs(frame, 0))
@@ -375,6 +376,34 @@ def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
     assert stamps_of(probe.gray)[-1] == stamp_to_ns(stamp(3))
     assert stamps_of(probe.depth_out) == stamps_of(probe.gray) == stamps_of(probe.info_out)
     assert rig.node.frames_timed_out == 0
+
+
+def test_ingest_drops_a_frame_that_waited_too_long_for_the_next(rig_of, frame):
+    """A waiting frame older than max_wait_s when its slot frees is dropped; the next camera
+    frame then goes out as it comes."""
+    from ptpnet_ros.rgbd_ingest import RgbdIngestNode
+
+    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0, "max_wait_s": 0.2})
+    downstream = DownstreamProbe(rig)
+    probe = IngestProbe(rig)
+    probe.send(camera_msgs(frame, 0))
+    probe.wait_outputs(1)
+    probe.send(camera_msgs(frame, 1))
+    downstream.idle(0.6)  # frame 1 waits longer than 0.2 s
+    downstream.trajectory_for(0)
+    downstream.idle()
+    assert stamps_of(probe.gray) == [stamp_to_ns(stamp(0))]
+    assert rig.node.frames_stale == 1 and "stale" in rig.node.log.counts
+    assert not rig.node.in_flight and rig.node.waiting is None
+    probe.send(camera_msgs(frame, 2))
+    probe.wait_outputs(2)
+    assert stamps_of(probe.gray)[-1] == stamp_to_ns(stamp(2))
+    # A frame that waited less than the limit goes out when the slot frees.
+    probe.send(camera_msgs(frame, 3))
+    downstream.trajectory_for(2)
+    probe.wait_outputs(3)
+    assert stamps_of(probe.gray)[-1] == stamp_to_ns(stamp(3))
+    assert rig.node.frames_stale == 1
 
 
 def test_ingest_frees_a_frame_whose_result_never_comes(rig_of, frame):
