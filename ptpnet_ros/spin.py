@@ -12,10 +12,21 @@ spin loop to stop (a second signal raises ``KeyboardInterrupt``); the node is de
 stops its workers) and only then is the context shut down. The handlers are installed even
 when the process inherited SIGINT ignored, as one started in the background by a
 non-interactive shell does.
+
+Executor. A node spun by one thread gets rclpy's ``EventsExecutor`` (experimental in Jazzy,
+backported in rclpy 7.1.4): callbacks are queued by the middleware's events in C++ instead of a
+wait set being rebuilt in Python on every wake-up. In the cell most of the CPU that is not the
+networks went to that bookkeeping: ``sim_arm`` and ``trajectory_streamer`` took a quarter of a
+core each just to pass ``/joint_states`` at 125 Hz. With it, image → trajectory fell from 84
+and 94 ms to 67 and 75 ms median (``ptpnet bench latency``, alternating, 2026-12-19).
+``PTPNET_EXECUTOR=single`` in the environment brings back the ``SingleThreadedExecutor``, and
+an rclpy without the events executor gets it too. Nodes with ``threads`` > 1 (callback groups
+that run at once) keep the ``MultiThreadedExecutor``.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Callable, Sequence
 
@@ -29,10 +40,33 @@ from rclpy.executors import (
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from ptpnet_core.errors import PtpnetError
+from ptpnet_core.errors import ConfigError, PtpnetError
 
 #: Longest wait inside the executor, so that Ctrl-C is acted on within it.
 SPIN_WAIT_S = 0.1
+#: Environment variable that picks the executor of single-threaded nodes: "events" (default)
+#: or "single".
+EXECUTOR_ENV = "PTPNET_EXECUTOR"
+EXECUTORS = ("events", "single")
+
+
+def make_executor(threads: int = 1) -> Executor:
+    """The executor ``run_node`` spins a node with (module docstring).
+
+    :raises ConfigError: when ``PTPNET_EXECUTOR`` names no executor.
+    """
+    if threads > 1:
+        return MultiThreadedExecutor(threads)
+    choice = os.environ.get(EXECUTOR_ENV, "events") or "events"
+    if choice not in EXECUTORS:
+        raise ConfigError(f"{EXECUTOR_ENV}={choice!r}: expected one of {list(EXECUTORS)}")
+    if choice == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    return SingleThreadedExecutor()
 
 
 class _StopRequest:
@@ -61,8 +95,9 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
     :param make_node: builds the node (its class, usually) on the default context.
     :param logger_name: the node's name, for the fatal line when it cannot be built.
     :param args: command-line arguments for ``rclpy.init`` (None: ``sys.argv``).
-    :param threads: 1 spins every callback in this thread (``SingleThreadedExecutor``); more
-        lets callbacks of different callback groups run at once (``MultiThreadedExecutor``).
+    :param threads: 1 spins every callback in this thread (``EventsExecutor``, see the module
+        docstring); more lets callbacks of different callback groups run at once
+        (``MultiThreadedExecutor``).
     :returns: the process exit status: 0 after a clean shutdown, 1 if the node refused to start.
     """
     stop = _StopRequest()
@@ -72,7 +107,7 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
     executor: Executor | None = None
     try:
         node = make_node()
-        executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(threads)
+        executor = make_executor(threads)
         executor.add_node(node)
         # Bounded waits, so that a stop request is seen within SPIN_WAIT_S.
         while rclpy.ok() and not stop.requested:

@@ -22,7 +22,17 @@ NODE = textwrap.dedent("""
     import rclpy
     from rclpy.node import Node
     from std_msgs.msg import String
+    import ptpnet_ros.spin as spin
     from ptpnet_ros.spin import run_node
+
+    make_executor = spin.make_executor
+
+    def announced(threads):
+        executor = make_executor(threads)
+        print(f"executor {type(executor).__name__}", flush=True)
+        return executor
+
+    spin.make_executor = announced
 
     class Busy(Node):
         def __init__(self):
@@ -56,28 +66,36 @@ NODE = textwrap.dedent("""
 """)
 
 
-def start(tmp_path, ignore_sigint: bool = False) -> subprocess.Popen:
+def start(tmp_path, ignore_sigint: bool = False, executor: str = "") -> subprocess.Popen:
     script = tmp_path / "busy_node.py"
     script.write_text(NODE)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50), PYTHONUNBUFFERED="1")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50), PYTHONUNBUFFERED="1",
+               PTPNET_EXECUTOR=executor)
     # A process started in the background by a non-interactive shell inherits SIGINT ignored.
     preexec = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, preexec_fn=preexec)
     deadline = time.monotonic() + 60.0
+    proc.executor = None
     while True:
         line = proc.stdout.readline()
         assert line, f"the node ended before spinning:\n{proc.stderr.read()}"
+        if line.startswith("executor"):
+            proc.executor = line.split()[1]
         if line.startswith("spinning"):
             return proc
         assert time.monotonic() < deadline, "the node did not start spinning within 60 s"
 
 
-@pytest.mark.parametrize("signum, ignore_sigint", [(signal.SIGINT, False),
-                                                   (signal.SIGINT, True),
-                                                   (signal.SIGTERM, False)])
-def test_a_signal_destroys_the_node_before_the_context_goes(tmp_path, signum, ignore_sigint):
-    proc = start(tmp_path, ignore_sigint)
+@pytest.mark.parametrize("signum, ignore_sigint, executor", [
+    (signal.SIGINT, False, ""), (signal.SIGINT, True, ""), (signal.SIGTERM, False, ""),
+    (signal.SIGINT, False, "single"), (signal.SIGTERM, False, "single")])
+def test_a_signal_destroys_the_node_before_the_context_goes(tmp_path, signum, ignore_sigint,
+                                                            executor):
+    proc = start(tmp_path, ignore_sigint, executor)
+    # The timer's lines came through it: the events executor by default, the wait-set one
+    # when asked for.
+    assert proc.executor == ("SingleThreadedExecutor" if executor else "EventsExecutor")
     time.sleep(0.3)
     proc.send_signal(signum)
     try:
@@ -92,3 +110,14 @@ def test_a_signal_destroys_the_node_before_the_context_goes(tmp_path, signum, ig
     assert "errors=[]" in destroyed[0], destroyed[0]
     assert "sent=0" not in destroyed[0], destroyed[0]
     assert "Traceback" not in err, err
+
+
+def test_an_unknown_executor_is_a_fatal_line_and_exit_status_1(tmp_path):
+    script = tmp_path / "busy_node.py"
+    script.write_text(NODE)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50), PTPNET_EXECUTOR="fast")
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=60.0)
+    assert done.returncode == 1, (done.returncode, done.stderr)
+    assert "PTPNET_EXECUTOR='fast': expected one of ['events', 'single']" in done.stderr
+    assert "Traceback" not in done.stderr
