@@ -203,14 +203,41 @@ def fit_table_plane(points: np.ndarray, config: CompletionConfig,
     return plane, fraction
 
 
+# The morphology uses the 8-neighbourhood only, so ``px`` rounds of it are one pass of a
+# (2·px + 1)-pixel square, which splits into a row pass and a column pass of ORed shifts: the
+# same pixels as scipy's ``binary_dilation`` / ``binary_erosion`` with ``_EIGHT`` and
+# ``iterations=px`` (``test_mask_completion`` checks), in a tenth of the time on a frame.
+
+def _any_within(mask: np.ndarray, px: int, axis: int) -> np.ndarray:
+    """True where any pixel within ``px`` along ``axis`` is (outside the image: False)."""
+    out = mask.copy()
+    src, dst = np.moveaxis(mask, axis, 0), np.moveaxis(out, axis, 0)
+    for k in range(1, min(px, mask.shape[axis] - 1) + 1):
+        dst[k:] |= src[:-k]
+        dst[:-k] |= src[k:]
+    return out
+
+
 def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
-    return ndimage.binary_dilation(mask, _EIGHT, iterations=px) if px > 0 else mask
+    mask = np.asarray(mask, dtype=bool)
+    return _any_within(_any_within(mask, px, 0), px, 1) if px > 0 else mask
 
 
-def _erode(mask: np.ndarray, px: int) -> np.ndarray:
-    # border_value 1: the image border is not an edge of the shoe.
-    return (ndimage.binary_erosion(mask, _EIGHT, iterations=px, border_value=1) if px > 0
-            else mask)
+def _erode(mask: np.ndarray, px: int, border_value: bool = True) -> np.ndarray:
+    """Erosion by ``px`` rounds; ``border_value`` True: the image border is not an edge of
+    the shoe (outside counts as mask)."""
+    mask = np.asarray(mask, dtype=bool)
+    if px <= 0:
+        return mask
+    if border_value:
+        return ~_dilate(~mask, px)
+    outside = np.pad(~mask, px, constant_values=True)
+    return ~_dilate(outside, px)[px:-px, px:-px]
+
+
+def _open(mask: np.ndarray) -> np.ndarray:
+    """scipy's ``binary_opening(mask, _EIGHT)``: erosion with the outside empty, dilation."""
+    return _dilate(_erode(mask, 1, border_value=False), 1)
 
 
 def _fill_holes_but_the_table(blob: np.ndarray, height: np.ndarray, valid: np.ndarray,
@@ -298,7 +325,7 @@ def find_table_objects(depth_m: np.ndarray, K: np.ndarray,
              + plane[1] * (v[:, None] - camera.cy) / camera.fy + plane[2])
     above = z * slope + plane[3]
     candidates = known & (above >= config.min_height_m) & (above <= config.max_height_m)
-    candidates = ndimage.binary_opening(candidates, _EIGHT)
+    candidates = _open(candidates)
     labels, count = ndimage.label(candidates, _EIGHT)
     return TableObjects(plane, labels, int(count), valid, slope=slope)
 

@@ -239,3 +239,24 @@ def test_the_cell_and_the_evaluation_complete_masks_alike():
     assert evaluation == cell
     assert CompletionConfig.from_dict(evaluation) == replace(CompletionConfig(), **evaluation)
     assert asdict(CompletionConfig.from_dict(evaluation)) == asdict(CompletionConfig())
+
+
+def test_the_morphology_is_scipys_with_the_eight_neighbourhood():
+    # The completion's own dilation, erosion and opening must mark exactly the pixels scipy's
+    # binary morphology with the 3x3 structure and `iterations` does, at the image border too.
+    from scipy import ndimage
+
+    from ptpnet_core.mask_completion import _EIGHT, _dilate, _erode, _open
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        h, w = rng.integers(1, 40, 2)
+        mask = rng.random((h, w)) < rng.uniform(0.1, 0.9)
+        px = int(rng.integers(1, 6))
+        np.testing.assert_array_equal(_dilate(mask, px),
+                                      ndimage.binary_dilation(mask, _EIGHT, iterations=px))
+        for border in (True, False):
+            np.testing.assert_array_equal(
+                _erode(mask, px, border),
+                ndimage.binary_erosion(mask, _EIGHT, iterations=px, border_value=int(border)))
+        np.testing.assert_array_equal(_open(mask), ndimage.binary_opening(mask, _EIGHT))
