@@ -11,13 +11,14 @@ def test_bench_inference_reports_every_network_and_whole_frame_figure(monkeypatc
     monkeypatch.setattr(inference, "WARMUP", 1)
     out = inference.run(argparse.Namespace(n=2, seed=0))
     names = ["compact", "compact_crop", "densenet169", "unet", "compact_predict",
-             "compact_crop_predict", "compact_crop_predict_320"]
+             "compact_crop_predict", "compact_crop_predict_320", "compact_crop_frozen"]
     if (models_dir() / "unet" / "model.pt").is_file():
         names += ["unet_shipped_predict", "unet_shipped_predict_320"]
     for name in names:
         median, p95 = out[f"{name}_ms"], out[f"{name}_p95_ms"]
         assert math.isfinite(median) and 0 < median <= p95, name
     assert out["speedup"] == out["densenet169_ms"] / out["compact_ms"]
+    assert out["speedup_frozen"] == out["densenet169_ms"] / out["compact_crop_frozen_ms"]
     # The two stream DenseNet-169 is the paper's: far heavier than the compact net everywhere.
     assert out["speedup"] > 2
     assert str(out["threads"]) in out["by_threads"]

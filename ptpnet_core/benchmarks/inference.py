@@ -72,6 +72,20 @@ def _net_call(config: PtPNetConfig, device: torch.device,
     return lambda: model(gray, depth, anchor)
 
 
+def _frozen_call(config: PtPNetConfig, device: torch.device,
+                 gen: torch.Generator) -> Callable[[], object] | None:
+    """The network as the nodes run a single frame: ``TrajectoryPredictor``'s frozen
+    TorchScript copy (None where there is none: not on the CPU, or tracing failed)."""
+    predictor = TrajectoryPredictor(PtPNet(config), device)
+    frozen = predictor._run.frozen
+    if frozen is None:
+        return None
+    gray, depth = (_inputs(config.input_size, 1, device, gen) for _ in range(2))
+    anchor = torch.tensor([[0.0, 0.0, 0.7]], device=device)
+    return (lambda: frozen(gray, depth, anchor)) if config.anchored else \
+        (lambda: frozen(gray, depth))
+
+
 def _frame(size: tuple[int, int], rng: np.random.Generator
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A random gray/depth frame of ``size`` with a shoe-sized mask in the middle, and the
@@ -114,6 +128,9 @@ def _measure(n: int, device: torch.device, seed: int) -> dict:
         "compact_crop_predict": (lambda: crop_predictor.predict(gray_u8, depth_m, mask, K), n),
         "compact_crop_predict_320": (lambda: crop_predictor.predict(*cell), n),
     }
+    frozen = _frozen_call(crop, device, gen)
+    if frozen is not None:
+        workloads["compact_crop_frozen"] = (frozen, n)
     shipped_unet = _shipped_unet(device)
     if shipped_unet is not None:
         workloads["unet_shipped_predict"] = (lambda: shipped_unet.predict(gray_u8, depth_m), n)
@@ -124,6 +141,8 @@ def _measure(n: int, device: torch.device, seed: int) -> dict:
         out[f"{name}_ms"] = median
         out[f"{name}_p95_ms"] = p95
     out["speedup"] = out["densenet169_ms"] / out["compact_ms"]
+    if "compact_crop_frozen_ms" in out:
+        out["speedup_frozen"] = out["densenet169_ms"] / out["compact_crop_frozen_ms"]
     return out
 
 
@@ -135,7 +154,10 @@ def run(args: argparse.Namespace) -> dict:
     ``compact_crop_predict_320_ms`` (the same for a 240×320 frame, the cell camera's default)
     and, when ``models/unet`` holds the shipped UNet, ``unet_shipped_predict_ms`` and
     ``unet_shipped_predict_320_ms`` (a whole frame through it, as the segmentation node runs
-    it: resize, network, logits back to full size, threshold), each with a ``*_p95_ms``,
+    it: resize, network, logits back to full size, threshold), on the CPU
+    ``compact_crop_frozen_ms`` (the shoe-centred network as the inference node runs a frame:
+    traced and frozen, ``predictor._freeze_batch_one``) and ``speedup_frozen`` (densenet169
+    against it), each with a ``*_p95_ms``,
     measured on the CPU at 1 thread and at torch's default thread count; the top-level figures
     are those of the thread count with the faster compact network
     (``threads``), and ``by_threads`` holds all. On a busy small CPU, one thread is often much
