@@ -51,3 +51,18 @@ def test_bench_completion_times_the_completion_on_evaluation_frames():
     assert 0.0 <= out["zoom_iou"] <= 1.0 and 0.0 <= out["segment_iou"] <= 1.0
     # Without a second pass the zoomed mask is the first pass's.
     assert out["second_pass"] > 0 or out["zoom_iou"] == out["unet_iou"]
+
+
+def test_bench_motion_times_the_networks_trajectories_beside_the_easy_one(monkeypatch):
+    # The synthetic trajectory needs no repair round; the network's are timed too, on held-out
+    # frames, and every frame is either timed or counted as out of the arm's reach.
+    from ptpnet_core.benchmarks import motion
+
+    out = motion.run(argparse.Namespace(n=3, seed=0))
+    assert out["repetitions"] == 3 and out["repair_rounds"] == 0
+    assert out["network_frames"] == 3
+    assert out["network_timed"] + out["network_unreachable"] == 3
+    if out["network_timed"]:
+        assert 0 < out["network_total_ms_median"] <= out["network_total_ms_p95"]
+        assert out["network_ik_ms_median"] > 0 and out["network_timing_ms_median"] > 0
+        assert out["network_dense_points_median"] >= 9

@@ -6,6 +6,12 @@ above, tipping the finger down to enter the collar and levelling it at the goal 
 then lifts 0.2 m. Figures are the median and p95 over ``--n`` repetitions (default 50) of
 ``ik_ms``, ``timing_ms`` and ``total_ms`` (goal: total at most 10 ms), and the trajectory's
 ``max_deviation_m`` (FK of the setpoints against the planned Cartesian path) and ``duration_s``.
+
+That trajectory is an easy one: 11 dense points, no repair round. The network's trajectories
+are not, so the same work is also timed on them (``network_*``): the first ``--n`` (at most
+``NETWORK_FRAMES``) held-out frames that ``ptpnet eval --seed`` renders, PtPNet on the rendered
+mask, the depth-guided refinement, the camera pose of ``config/calibration.yaml``, each solved
+once from home. Frames whose trajectory the arm cannot reach are counted, not timed.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import numpy as np
 
 DEFAULT_REPETITIONS = 50
 GOAL_TOTAL_MS = 10.0
+NETWORK_FRAMES = 30
 
 
 def pick_waypoints(shoe_xyz: tuple[float, float, float] = (0.5, 0.0, 0.0)) -> np.ndarray:
@@ -40,6 +47,65 @@ def pick_waypoints(shoe_xyz: tuple[float, float, float] = (0.5, 0.0, 0.0)) -> np
 
 def _stats(values: list[float]) -> tuple[float, float]:
     return float(np.median(values)), float(np.percentile(values, 95))
+
+
+def network_trajectories(count: int, seed: int) -> tuple[list[np.ndarray], int]:
+    """T_base_E waypoints of the shipped PtPNet (refined) on the first ``count`` held-out
+    evaluation frames of ``seed``, and how many frames there were."""
+    import torch
+
+    from ptpnet_core.benchmarks.refine import evaluation_frames
+    from ptpnet_core.evaluate import load_eval_config, load_setup
+    from ptpnet_core.hook import load_hook
+    from ptpnet_core.paths import models_dir
+    from ptpnet_core.predictor import TrajectoryPredictor
+    from ptpnet_core.refine import refine_trajectory
+
+    config = load_eval_config()
+    setup = load_setup(config)
+    torch.set_num_threads(1)
+    predictor = TrajectoryPredictor.from_checkpoint(models_dir() / "ptpnet_compact" / "model.pt")
+    hook = load_hook(None)
+    out, frames = [], 0
+    for frame in evaluation_frames(config, setup, count, seed):
+        frames += 1
+        depth = np.where(frame.mask, frame.depth_m, 0.0).astype(np.float32)
+        T = predictor.predict(frame.gray, depth, frame.mask, frame.camera.K)
+        T = refine_trajectory(T, depth, frame.mask, frame.camera.K, hook, config.refine).trajectory
+        out.append(setup.T_W_camera @ T)
+    return out, frames
+
+
+def _network_figures(robot, n: int, seed: int) -> dict:
+    from ptpnet_core.errors import PtpnetError
+    from ptpnet_core.timing import time_joint_path
+
+    trajectories, frames = network_trajectories(min(n, NETWORK_FRAMES), seed)
+    ik_ms, timing_ms, total_ms, dense, repairs, unreachable = [], [], [], [], [], 0
+    for waypoints in trajectories:
+        t0 = time.perf_counter()
+        try:
+            path = robot.solve_trajectory_ik(waypoints, robot.home)
+            t1 = time.perf_counter()
+            trajectory = time_joint_path(path, robot.limits)
+        except PtpnetError:
+            unreachable += 1
+            continue
+        t2 = time.perf_counter()
+        ik_ms.append((t1 - t0) * 1e3)
+        timing_ms.append((t2 - t1) * 1e3)
+        total_ms.append((t2 - t0) * 1e3)
+        dense.append(len(path.positions))
+        repairs.append(trajectory.repair_rounds)
+    figures: dict = {"network_frames": frames, "network_timed": len(total_ms),
+                     "network_unreachable": unreachable}
+    if total_ms:
+        for name, values in (("ik_ms", ik_ms), ("timing_ms", timing_ms),
+                             ("total_ms", total_ms)):
+            figures[f"network_{name}_median"], figures[f"network_{name}_p95"] = _stats(values)
+        figures["network_dense_points_median"] = float(np.median(dense))
+        figures["network_repair_rounds_median"] = float(np.median(repairs))
+    return figures
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -77,7 +143,7 @@ def run(args: argparse.Namespace) -> dict:
         "setpoints": len(trajectory.times),
         "control_rate_hz": trajectory.control_rate_hz,
         "repair_rounds": trajectory.repair_rounds,
-        "load_average_1min": os.getloadavg()[0],
-        "cpu_count": os.cpu_count(),
     })
+    figures.update(_network_figures(robot, n, getattr(args, "seed", 0) or 0))
+    figures.update({"load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count()})
     return figures

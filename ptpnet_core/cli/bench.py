@@ -15,7 +15,8 @@ TARGETS = {
     "completion": "depth-guided mask completion and the zoomed second pass per frame, beside "
                   "the UNet's own pass",
     "refine": "depth-guided clearance refinement per frame, beside PtPNet's predict",
-    "motion": "IK plus ruckig timing of one 9-waypoint hook trajectory (goal total <= 10 ms)",
+    "motion": ("IK plus ruckig timing of one 9-waypoint hook trajectory (goal total <= 10 ms), "
+               "and of the network's trajectories on held-out frames"),
     "latency": "image stamp to trajectory and to the first setpoint at 30 Hz, nodes as processes",
 }
 
