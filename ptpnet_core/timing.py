@@ -530,14 +530,24 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
                     touched.add(i)
         if not touched:
             break
-        # The loop's next round checks these repairs (the last round only checks).
-        for k in sorted({k for i in touched for k in (i - 1, i) if 0 <= k < len(segments)}):
+        # The loop's next round checks these repairs (the last round only checks), on each
+        # replanned segment's own samples, all in one deviation check. Checked together, a
+        # sample may get an upper bound of its deviation where alone it got the exact figure,
+        # but only where that bound is within max_dev_m: which segments stray is the same.
+        replanned = sorted({k for i in touched for k in (i - 1, i) if 0 <= k < len(segments)})
+        samples, owners = [], []
+        for k in replanned:
             segments[k] = plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
             if k >= first:
                 local = np.append(np.arange(0.0, segments[k].duration, 1.0 / rate),
                                   segments[k].duration)
-                P_k = np.array([segments[k].at_time(t)[0] for t in local.tolist()])
-                worst[k] = worst_of(P_k, np.full(len(local), k))[1][k]
+                samples += [segments[k].at_time(t)[0] for t in local.tolist()]
+                owners.append(np.full(len(local), k))
+        if owners:
+            seg_k = np.concatenate(owners)
+            checked = worst_of(np.array(samples), seg_k)[1]
+            for k in np.unique(seg_k).tolist():
+                worst[k] = checked[k]
     at_rest = all(not V[i].any() for k in bad.tolist() for i in (k, k + 1))
     raise TimingError(f"the timed hook path leaves the planned Cartesian path by "
                       f"{float(worst[bad].max()) * 1000:.2f} mm (bound "
