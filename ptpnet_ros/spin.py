@@ -106,8 +106,9 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
     node: Node | None = None
     executor: Executor | None = None
     try:
-        node = make_node()
+        # The executor first: a bad PTPNET_EXECUTOR is refused before the node loads models.
         executor = make_executor(threads)
+        node = make_node()
         executor.add_node(node)
         # Bounded waits, so that a stop request is seen within SPIN_WAIT_S.
         while rclpy.ok() and not stop.requested:

@@ -72,12 +72,11 @@ def _net_call(config: PtPNetConfig, device: torch.device,
     return lambda: model(gray, depth, anchor)
 
 
-def _frozen_call(config: PtPNetConfig, device: torch.device,
+def _frozen_call(predictor: TrajectoryPredictor, device: torch.device,
                  gen: torch.Generator) -> Callable[[], object] | None:
-    """The network as the nodes run a single frame: ``TrajectoryPredictor``'s frozen
+    """``predictor``'s network as the inference node runs a single frame: its frozen
     TorchScript copy (None where there is none: not on the CPU, or tracing failed)."""
-    predictor = TrajectoryPredictor(PtPNet(config), device)
-    frozen = predictor._run.frozen
+    frozen, config = predictor._run.frozen, predictor.config
     if frozen is None:
         return None
     gray, depth = (_inputs(config.input_size, 1, device, gen) for _ in range(2))
@@ -128,7 +127,7 @@ def _measure(n: int, device: torch.device, seed: int) -> dict:
         "compact_crop_predict": (lambda: crop_predictor.predict(gray_u8, depth_m, mask, K), n),
         "compact_crop_predict_320": (lambda: crop_predictor.predict(*cell), n),
     }
-    frozen = _frozen_call(crop, device, gen)
+    frozen = _frozen_call(crop_predictor, device, gen)
     if frozen is not None:
         workloads["compact_crop_frozen"] = (frozen, n)
     shipped_unet = _shipped_unet(device)
