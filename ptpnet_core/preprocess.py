@@ -239,19 +239,33 @@ def shoe_anchor(depth_m: torch.Tensor, mask: torch.Tensor, K: torch.Tensor) -> t
     :param K: ``(B, 3, 3)`` intrinsics of these images (pixel centres at integer coordinates).
     :raises CameraError: when a sample's mask holds no pixel with a depth reading.
     """
-    valid = mask & (depth_m > 0)
-    anchors = []
-    for b in range(depth_m.shape[0]):
-        v, u = torch.nonzero(valid[b, 0], as_tuple=True)
-        if v.numel() == 0:
-            raise CameraError(f"sample {b}: the shoe mask has no pixel with a depth reading, so "
-                              "the shoe cannot be located")
-        z = depth_m[b, 0, v, u].double()
-        k = K[b].double()
-        x = (u.double() - k[0, 2]) / k[0, 0] * z
-        y = (v.double() - k[1, 2]) / k[1, 1] * z
-        anchors.append(torch.stack([x.median(), y.median(), z.median()]))
-    return torch.stack(anchors).float()
+    return torch.stack([_anchor(depth_m[b, 0], mask[b, 0], K[b], 0, 0, b)
+                        for b in range(depth_m.shape[0])]).float()
+
+
+def _anchor(depth_m: torch.Tensor, mask: torch.Tensor, k: torch.Tensor, v0: int, u0: int,
+            sample: int) -> torch.Tensor:
+    """The ``(3,)`` float64 anchor of one sample from its ``(h, w)`` depth and mask, cut from
+    the image at row ``v0``, column ``u0`` (the pixels' coordinates are taken in the image)."""
+    v, u = torch.nonzero(mask & (depth_m > 0), as_tuple=True)
+    if v.numel() == 0:
+        raise CameraError(f"sample {sample}: the shoe mask has no pixel with a depth reading, "
+                          "so the shoe cannot be located")
+    z = depth_m[v, u].double()
+    k = k.double()
+    x = ((u + u0).double() - k[0, 2]) / k[0, 0] * z
+    y = ((v + v0).double() - k[1, 2]) / k[1, 1] * z
+    return torch.stack([x.median(), y.median(), z.median()])
+
+
+def _mask_window(mask: torch.Tensor) -> tuple[int, int, int, int] | None:
+    """``(v0, v1, u0, u1)``: the rows and columns of an ``(H, W)`` bool mask's bounding box
+    (ends exclusive), or None when it is empty."""
+    rows = torch.nonzero(mask.any(dim=1))
+    if rows.numel() == 0:
+        return None
+    cols = torch.nonzero(mask.any(dim=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
 def _crop_box(anchor: torch.Tensor, k: torch.Tensor, crop_m: float) -> tuple[int, int, int, int]:
@@ -293,7 +307,12 @@ def preprocess_crop_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch
     :raises CameraError: on mismatched shapes, a bad K or size, or a mask without depth.
     """
     size = _check_size(size)
-    gray, depth, mask = _masked_batches(gray, depth_m, mask)
+    gray, depth, mask = (_as_batch(gray, "gray"), _as_batch(depth_m, "depth"),
+                         _as_batch(mask, "mask"))
+    if not gray.shape == depth.shape == mask.shape:
+        raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
+                          f"{tuple(depth.shape)}, {tuple(mask.shape)}")
+    mask = mask.bool()
     B = gray.shape[0]
     K = torch.as_tensor(K, dtype=torch.float64, device=gray.device)
     if K.shape == (3, 3):
@@ -302,18 +321,31 @@ def preprocess_crop_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch
             or (K[:, 1, 1] <= 0).any():
         raise CameraError(f"K must be (3, 3) or ({B}, 3, 3) intrinsics with positive focal "
                           f"lengths, got shape {tuple(K.shape)}")
-    anchor = shoe_anchor(depth, mask, K)
-    grays, depths = [], []
+    # Only the mask's bounding box (for the anchor) and the crop are read, cleaned and
+    # converted: the same numbers as cleaning the whole frame first (cleaning is per pixel and
+    # leaves the crop's zero padding 0), at a fraction of the cost on a 640x480 frame.
+    anchors, grays, depths = [], [], []
     for b in range(B):
-        box = _crop_box(anchor[b], K[b], crop_m)
-        g, d, m = (_crop(x[b], *box) for x in (gray.float(), depth, mask))
+        window = _mask_window(mask[b, 0])
+        if window is None:
+            raise CameraError(f"sample {b}: the shoe mask has no pixel with a depth reading, "
+                              "so the shoe cannot be located")
+        v0, v1, u0, u1 = window
+        anchors.append(_anchor(_clean_depth(depth[b, 0, v0:v1, u0:u1]),
+                               mask[b, 0, v0:v1, u0:u1], K[b], v0, u0, b))
+        a = anchors[-1].float()
+        box = _crop_box(a, K[b], crop_m)
+        g = _crop(gray[b], *box).float()
+        d = _clean_depth(_crop(depth[b], *box))
+        m = _crop(mask[b], *box)
         g_r, coverage = masked_area_resize(g[None], m[None], size)
         valid = m & (d > 0)
-        rel = torch.where(valid, 1.0 + (d - anchor[b, 2]) / depth_range_m, torch.zeros_like(d))
+        rel = torch.where(valid, 1.0 + (d - a[2]) / depth_range_m, torch.zeros_like(d))
         d_r, _ = masked_area_resize(rel[None], valid[None], size)
         keep = (coverage >= MASK_COVERAGE).float()
         grays.append(g_r[0] * keep[0] / gray_divisor)
         depths.append(d_r[0] * keep[0])
+    anchor = torch.stack(anchors).float()
     return {"gray": torch.stack(grays), "depth": torch.stack(depths), "anchor": anchor}
 
 

@@ -92,6 +92,32 @@ def test_a_shoe_at_the_image_border_is_padded_not_refused():
     assert x["gray"].shape == (1, 96, 96) and 0 < (x["gray"] > 0).mean() < 0.25
 
 
+@pytest.mark.parametrize("center", [(0.0, 0.0, 0.6), (0.2, -0.13, 0.8)])
+def test_the_crop_reads_only_the_shoe_and_its_crop_but_as_the_whole_frame(center):
+    # The inputs are built from the mask's bounding box and the crop alone (the rest of the
+    # frame is neither cleaned nor converted): moving the frame inside a larger one, with K's
+    # centre moved along, and putting NaN / inf readings and gray clutter outside the crop
+    # changes nothing, the shoe at the image border (its crop padded) included.
+    config = PtPNetConfig.compact_crop()
+    gray, depth, mask = box_frame(center, 0.16)
+    args = (config.input_size, config.crop_m, config.depth_range_m)
+    x = preprocess_crop(gray, depth, mask, CAMERA.K, *args)
+    pad_v, pad_u = 37, 61
+    big = PinholeCamera(CAMERA.width + 2 * pad_u, CAMERA.height + 2 * pad_v, CAMERA.fx,
+                        CAMERA.fy, CAMERA.cx + pad_u, CAMERA.cy + pad_v)
+    g2 = np.full((big.height, big.width), 90, dtype=np.uint8)
+    d2 = np.full((big.height, big.width), np.nan, dtype=np.float32)
+    d2[::7, ::5] = np.inf
+    m2 = np.zeros((big.height, big.width), dtype=bool)
+    inner = (slice(pad_v, pad_v + CAMERA.height), slice(pad_u, pad_u + CAMERA.width))
+    g2[inner], d2[inner], m2[inner] = gray, depth, mask
+    y = preprocess_crop(g2, d2, m2, big.K, *args)
+    np.testing.assert_allclose(y["anchor"], x["anchor"], atol=1e-6)
+    for key in ("gray", "depth"):
+        np.testing.assert_allclose(y[key], x[key], atol=1e-5)
+    assert (x["depth"] > 0).mean() > 0.1
+
+
 def test_crop_errors_name_the_problem():
     config = PtPNetConfig.compact_crop()
     gray, depth, mask = box_frame((0.0, 0.0, 0.6), 0.18)
