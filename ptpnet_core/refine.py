@@ -228,10 +228,11 @@ def _waypoint_shifts(push: np.ndarray, edge: np.ndarray, wa: np.ndarray, wb: np.
     return total
 
 
-def _may_intrude(d0: np.ndarray, moved_m: np.ndarray, limit_m: float) -> np.ndarray:
-    """Which spheres can be within ``limit_m`` of a point: those whose unshifted distance
-    ``d0`` (a lower bound beyond the lookup margin), less the most they have moved, is."""
-    return d0 - moved_m < limit_m
+def _may_intrude(d_ref: np.ndarray, moved_m: np.ndarray, limit_m: float) -> np.ndarray:
+    """Which spheres can be within ``limit_m`` of a point: those whose distance ``d_ref`` where
+    they were last looked up (a lower bound beyond the lookup margin), less how far they have
+    moved since, is."""
+    return d_ref - moved_m < limit_m
 
 
 def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
@@ -300,13 +301,14 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     counts = ~((edge == goal - 1) & (frac > _GOAL_END_FRACTION))
     pushes = counts | (movable > goal)
 
-    # Each sphere's distance to the points before any shift, exact up to limit + the margin
-    # (the margin beyond it). A shift moves a sphere by at most wa·|δ_i| + wb·|δ_i+1|, so a
-    # round only looks up the spheres whose distance minus that could fall below the limit:
-    # the same answers as looking up every sphere, for a fraction of the queries.
+    # Each sphere's distance to the points where it was last looked up (first: unshifted),
+    # exact up to limit + the margin (the margin beyond it). A sphere that has moved by m since
+    # is at least that distance less m from every point, so a round only looks up the spheres
+    # for which that could fall below the limit, and records where they are now: the same
+    # answers as looking up every sphere, for a fraction of the queries.
     reach_m = limit + _LOOKUP_MARGIN_M
-    d0 = tree.query(X0, distance_upper_bound=reach_m)[0]
-    d0 = np.minimum(d0, reach_m)
+    d_ref = np.minimum(tree.query(X0, distance_upper_bound=reach_m)[0], reach_m)
+    X_ref = X0.copy()
 
     def intrusion(shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sphere centres with waypoint i shifted by shift[i], their shortfall below the
@@ -315,14 +317,16 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
         full = np.zeros((goal + 1, 3))
         full[:movable] = shift
         X = X0 + wa[:, None] * full[edge] + wb[:, None] * full[ib]
-        moved = np.linalg.norm(full, axis=1)
-        look = _may_intrude(d0, wa * moved[edge] + wb * moved[ib], limit)
+        look = _may_intrude(d_ref, np.linalg.norm(X - X_ref, axis=1), limit)
         short = np.zeros(len(X))
         nearest = np.full(len(X), len(points))
         if look.any():
-            d, j = tree.query(X[look], distance_upper_bound=limit)
-            short[look] = np.where(np.isfinite(d), limit - d, 0.0)
-            nearest[look] = j
+            d, j = tree.query(X[look], distance_upper_bound=reach_m)
+            inside = d < limit
+            short[look] = np.where(inside, limit - d, 0.0)
+            nearest[look] = np.where(inside, j, len(points))
+            d_ref[look] = np.minimum(d, reach_m)
+            X_ref[look] = X[look]
         return X, short, nearest
 
     shift = np.zeros((movable, 3))
