@@ -52,6 +52,7 @@ reliability, durability), e.g. ``--ros-args -p
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -115,6 +116,14 @@ def _log_incompatible(node: Node, sub: Subscription,
         f"qos_overrides.{sub.topic_name}.subscription.{policy}", throttle_duration_sec=5.0)
 
 
+def _own(qos: QoSProfile) -> QoSProfile:
+    """A copy of ``qos`` for one endpoint. rclpy applies ``qos_overrides`` parameters to the
+    profile it is given, in place: handed a module constant such as ``CAMERA_SUBSCRIPTION``,
+    one node's override became every later endpoint's default in that process (a test that
+    overrode the camera's reliability left the next ingest node best effort from the start)."""
+    return copy.copy(qos)
+
+
 def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable,
                         qos: QoSProfile,
                         callback_group: CallbackGroup | None = None) -> Subscription:
@@ -122,7 +131,7 @@ def create_subscription(node: Node, msg_type: type, topic: str, callback: Callab
     parameters and that logs an error naming the policy and the fix when a publisher on the
     topic offers an incompatible QoS (the mismatch that otherwise delivers nothing)."""
     sub = node.create_subscription(
-        msg_type, topic, callback, qos, callback_group=callback_group,
+        msg_type, topic, callback, _own(qos), callback_group=callback_group,
         event_callbacks=SubscriptionEventCallbacks(
             incompatible_qos=lambda info: _log_incompatible(node, sub, info)),
         qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
@@ -141,7 +150,7 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile,
             f"(incompatible {info.total_count} time(s))", throttle_duration_sec=5.0)
 
     pub = node.create_publisher(
-        msg_type, topic, qos, callback_group=callback_group,
+        msg_type, topic, _own(qos), callback_group=callback_group,
         event_callbacks=PublisherEventCallbacks(incompatible_qos=incompatible),
         qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
     return pub
@@ -176,7 +185,7 @@ class CameraSubscription:
         self._swap_timer = None
         self.switched = False
         self.subscription = node.create_subscription(
-            msg_type, topic, callback, qos, callback_group=callback_group,
+            msg_type, topic, callback, _own(qos), callback_group=callback_group,
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._incompatible),
             qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES))
         self._poll_timer = None

@@ -410,3 +410,10 @@ def test_qos_helpers_declare_overrides_and_apply_them(make_node):
     names = set(node.get_parameters_by_prefix("qos_overrides"))
     assert {"/cam.subscription.reliability", "/cam.subscription.durability",
             "/out.publisher.depth", "/out.publisher.history"} <= names
+    # The override is that node's alone: the profile constants are not changed by it, and
+    # the next node's subscription gets the profile as written.
+    assert qos.CAMERA_SUBSCRIPTION.reliability == ReliabilityPolicy.RELIABLE
+    other = make_node([])
+    assert qos.create_subscription(other, Image, "/cam", lambda m: None,
+                                   qos.CAMERA_SUBSCRIPTION).qos_profile.reliability \
+        == ReliabilityPolicy.RELIABLE

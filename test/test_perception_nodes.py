@@ -213,11 +213,6 @@ def test_ingest_converts_and_keeps_the_colour_stamp(rig_of, frame):
     assert rig.node.config.max_in_flight == 1 and not rig.node.in_flight
 
 
-@pytest.mark.xfail(reason="known bug, open: in the full suite on a fresh clone the switch to "
-                   "best effort did not happen within 20 s, neither by the incompatible-QoS "
-                   "event nor by the graph poll added for it (so the publisher is likely not "
-                   "discovered at all late in the suite); alone it passes",
-                   strict=False)
 def test_ingest_accepts_a_sensor_data_publisher(rig_of, frame):
     from rclpy.qos import ReliabilityPolicy
 
