@@ -52,6 +52,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree  # here, not at the first frame: it takes 0.3 s to load
 
 from ptpnet_core import se3
 from ptpnet_core.camera import PinholeCamera
@@ -270,8 +271,6 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     if float(np.linalg.norm(up)) < 1e-3:
         return unchanged("the lift waypoint is within 1 mm of the goal: no lift direction")
     up /= np.linalg.norm(up)
-
-    from scipy.spatial import cKDTree
 
     centres, radius = hook_spheres(hook, config)
     reach = float(np.linalg.norm(centres, axis=1).max())
