@@ -19,7 +19,7 @@ from ptpnet_core.checkpoint import build_model, load_checkpoint
 from ptpnet_core.errors import CameraError, PtpnetError
 from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig, prepare_inputs
 from ptpnet_core.models.unet import UNet, UNetConfig, fold_batch_norm
-from ptpnet_core.preprocess import check_images, preprocess_unet
+from ptpnet_core.preprocess import check_images, frame_tensor, preprocess_unet
 
 
 class InferenceError(PtpnetError, ValueError):
@@ -159,10 +159,10 @@ class TrajectoryPredictor:
                 raise InferenceError(f"K must be a finite (3, 3) intrinsic matrix with positive "
                                      f"focal lengths, got {K.tolist()}")
         try:
-            x = prepare_inputs(c, torch.from_numpy(gray_u8)[None],
-                               torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None],
-                               torch.from_numpy(mask)[None],
-                               None if K is None else torch.from_numpy(K))
+            x = prepare_inputs(c, frame_tensor(gray_u8)[None],
+                               frame_tensor(depth_m, np.float32)[None],
+                               frame_tensor(mask)[None],
+                               None if K is None else frame_tensor(K))
         except CameraError as exc:
             raise InferenceError(str(exc)) from None
         return self.predict_preprocessed(x["gray"], x["depth"], x.get("anchor"))[0]

@@ -32,6 +32,17 @@ DEPTH_DIVISOR_M = 1.0
 MASK_COVERAGE = 0.5
 
 
+def frame_tensor(array, dtype=None) -> torch.Tensor:
+    """A torch tensor of one frame's array, sharing its memory where it can. A read-only array
+    (a ROS message's buffer, as ``msg_to_image`` returns it without copying) is copied first:
+    torch cannot view those, and warns that writing would be undefined at the first frame of
+    every node."""
+    array = np.asarray(array, dtype=dtype)
+    if not array.flags.writeable:
+        array = array.copy()
+    return torch.from_numpy(array)
+
+
 def check_images(gray_u8: np.ndarray, depth_m: np.ndarray | None, mask: np.ndarray | None,
                  error: type[PtpnetError] = CameraError) -> None:
     """Validate one camera frame: ``gray_u8 (H,W) uint8``, ``depth_m (H,W)`` float metres,
@@ -162,9 +173,9 @@ def preprocess(gray_u8: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
     :raises CameraError: on a bad array (shape, dtype, negative depth) or size.
     """
     check_images(gray_u8, depth_m, mask)
-    batch = preprocess_batch(torch.from_numpy(gray_u8)[None],
-                             torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None],
-                             torch.from_numpy(mask)[None], size, gray_divisor, depth_divisor_m)
+    batch = preprocess_batch(frame_tensor(gray_u8)[None],
+                             frame_tensor(depth_m, np.float32)[None],
+                             frame_tensor(mask)[None], size, gray_divisor, depth_divisor_m)
     return {k: v[0].numpy() for k, v in batch.items()}
 
 
@@ -212,9 +223,9 @@ def preprocess_unet(gray_u8: np.ndarray, depth_m: np.ndarray, size: tuple[int, i
     """
     check_images(gray_u8, depth_m, mask)
     batch = preprocess_unet_batch(
-        torch.from_numpy(gray_u8)[None],
-        torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None], size,
-        None if mask is None else torch.from_numpy(mask)[None], gray_divisor, depth_divisor_m)
+        frame_tensor(gray_u8)[None],
+        frame_tensor(depth_m, np.float32)[None], size,
+        None if mask is None else frame_tensor(mask)[None], gray_divisor, depth_divisor_m)
     return {k: v[0].numpy() for k, v in batch.items()}
 
 
@@ -361,8 +372,8 @@ def preprocess_crop(gray_u8: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, 
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3):
         raise CameraError(f"K must be a (3, 3) intrinsic matrix, got shape {K.shape}")
-    batch = preprocess_crop_batch(torch.from_numpy(gray_u8)[None],
-                                  torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None],
-                                  torch.from_numpy(mask)[None], torch.from_numpy(K), size,
+    batch = preprocess_crop_batch(frame_tensor(gray_u8)[None],
+                                  frame_tensor(depth_m, np.float32)[None],
+                                  frame_tensor(mask)[None], frame_tensor(K), size,
                                   crop_m, depth_range_m, gray_divisor)
     return {k: v[0].numpy() for k, v in batch.items()}

@@ -3,6 +3,10 @@ depth, the anchored network and the predictor's need for K."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 import torch
@@ -217,3 +221,34 @@ def test_the_frozen_network_answers_as_the_eager_one():
     np.testing.assert_allclose(frozen.predict_preprocessed(x["gray"], x["depth"], x["anchor"]),
                                eager.predict_preprocessed(x["gray"], x["depth"], x["anchor"]),
                                atol=1e-6)
+
+
+def test_read_only_frames_go_through_without_a_torch_warning(tmp_path):
+    # A ROS node's images are read-only views of the message buffer. torch cannot view those
+    # and warns once per process ("not writable ... undefined behavior") at the first frame;
+    # the predictors copy such arrays instead. Checked in a fresh interpreter, where the
+    # warning has not been used up, with warnings as errors.
+    script = textwrap.dedent("""
+        import warnings
+        import numpy as np
+        from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig
+        from ptpnet_core.models.unet import UNet, UNetConfig
+        from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
+        warnings.simplefilter("error")
+        gray = np.full((60, 80), 120, np.uint8)
+        depth = np.full((60, 80), 0.6, np.float32)
+        mask = np.zeros((60, 80), bool)
+        mask[20:40, 30:50] = True
+        K = np.array([[70.0, 0, 39.5], [0, 70.0, 29.5], [0, 0, 1]])
+        for a in (gray, depth, mask, K):
+            a.setflags(write=False)
+        masks = MaskPredictor(UNet(UNetConfig(input_size=(30, 40), base_channels=4,
+                                              levels=2))).logits(gray, depth)
+        T = TrajectoryPredictor(PtPNet(PtPNetConfig.compact_crop())).predict(gray, depth,
+                                                                             mask, K)
+        assert masks.shape == (60, 80) and T.shape == (9, 4, 4)
+        print("ok")
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
