@@ -126,9 +126,9 @@ def _clean_depth(depth: torch.Tensor) -> torch.Tensor:
     return torch.where(torch.isfinite(depth), depth, torch.zeros_like(depth))
 
 
-def _masked_batches(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor
-                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``(B, 1, H, W)`` gray, cleaned depth and bool mask of one shape.
+def _batches(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor
+             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(B, 1, H, W)`` gray, depth as given and bool mask of one shape.
 
     :raises CameraError: on a wrong rank or mismatched shapes.
     """
@@ -137,7 +137,14 @@ def _masked_batches(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tenso
     if not gray.shape == depth.shape == mask.shape:
         raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
                           f"{tuple(depth.shape)}, {tuple(mask.shape)}")
-    return gray, _clean_depth(depth), mask.bool()
+    return gray, depth, mask.bool()
+
+
+def _masked_batches(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`_batches` with the depth cleaned (NaN / inf: no reading)."""
+    gray, depth, mask = _batches(gray, depth_m, mask)
+    return gray, _clean_depth(depth), mask
 
 
 def preprocess_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor,
@@ -318,12 +325,7 @@ def preprocess_crop_batch(gray: torch.Tensor, depth_m: torch.Tensor, mask: torch
     :raises CameraError: on mismatched shapes, a bad K or size, or a mask without depth.
     """
     size = _check_size(size)
-    gray, depth, mask = (_as_batch(gray, "gray"), _as_batch(depth_m, "depth"),
-                         _as_batch(mask, "mask"))
-    if not gray.shape == depth.shape == mask.shape:
-        raise CameraError(f"gray, depth and mask batches differ in shape: {tuple(gray.shape)}, "
-                          f"{tuple(depth.shape)}, {tuple(mask.shape)}")
-    mask = mask.bool()
+    gray, depth, mask = _batches(gray, depth_m, mask)
     B = gray.shape[0]
     K = torch.as_tensor(K, dtype=torch.float64, device=gray.device)
     if K.shape == (3, 3):
