@@ -306,7 +306,8 @@ class RgbdIngestNode(Node):
         for d in result.dropped:
             # The colour image is the frame; its partners' drops follow from it.
             if d.stream == "color" or d.reason in ("late", "duplicate"):
-                self.log.report(f"sync_{d.reason}", f"frame dropped: {d.describe()}")
+                self.log.report(f"sync_{d.reason}", f"frame dropped: {d.describe()}",
+                                level=d.level)
 
     def _publish(self, group: dict) -> bool:
         """Check, convert and publish one frame; False when it was dropped."""

@@ -138,7 +138,7 @@ class SegmentationNode(Node):
     def _on_message(self, stream: str, msg: Image | CameraInfo) -> None:
         result = self.sync.add(stream, stamp_to_ns(msg.header.stamp), msg)
         for d in result.dropped:
-            self.log.report(f"sync_{d.reason}", f"frame skipped: {d.describe()}")
+            self.log.report(f"sync_{d.reason}", f"frame skipped: {d.describe()}", level=d.level)
         if result.group is not None:
             self._segment(result.group)
 

@@ -72,12 +72,21 @@ class Dropped:
     :param stamp_ns: its stamp, nanoseconds.
     :param reason: ``unpaired``, ``late``, ``overflow`` or ``duplicate``.
     :param missing: for ``unpaired``/``overflow``: the streams that had no message within slop.
+    :param at_start: ``unpaired`` for want of partners by the first group ever emitted: a
+        message from before every stream was flowing (a node started mid-frameset), not a
+        fault.
     """
 
     stream: str
     stamp_ns: int
     reason: str
     missing: tuple[str, ...] = ()
+    at_start: bool = False
+
+    @property
+    def level(self) -> str:
+        """The log level a node reports it at: ``info`` for a drop at start, else ``warning``."""
+        return "info" if self.at_start else "warning"
 
     def describe(self) -> str:
         """One log line: what was dropped, when, and why."""
@@ -94,6 +103,8 @@ class Dropped:
             why = "its queue filled before a group with it could be emitted"
         else:
             why = "a newer group with a smaller stamp spread was emitted first"
+        if self.at_start:
+            why += " (before the first complete group: the streams started apart)"
         return f"dropped {self.stream} stamped {stamp} ({self.reason}): {why}"
 
 
@@ -186,8 +197,12 @@ class ApproximateTimeSync:
         # Older than its stream's member of the group, a message cannot be emitted in stamp
         # order any more. ``missing`` is judged with every queue still intact, so an empty one
         # means a tighter group won.
-        dropped += [Dropped(s, old, "unpaired", self._missing(s, old))
-                    for s in self.streams for old in self._stamps[s][:group[s]]]
+        first = self._watermark_ns is None
+        for s in self.streams:
+            for old in self._stamps[s][:group[s]]:
+                missing = self._missing(s, old)
+                dropped.append(Dropped(s, old, "unpaired", missing,
+                                       at_start=first and bool(missing)))
         for s in self.streams:
             k = group[s]
             del self._stamps[s][:k + 1]

@@ -50,9 +50,20 @@ def test_beyond_slop_never_pairs_and_is_reported():
     # Both stale ones go when the newer pair is emitted, each saying what it lacked.
     assert sorted((d.stream, d.stamp_ns, d.reason, d.missing) for d in dropped) == [
         ("color", 100 * MS, "unpaired", ("depth",)), ("depth", 106 * MS, "unpaired", ("color",))]
+    # Dropped by the first group ever emitted: the streams started apart (a node that comes
+    # up mid-frameset), said so and reported at info, not as a fault.
     text = next(d.describe() for d in dropped if d.stream == "color")
     assert text == ("dropped color stamped 0.100000000 (unpaired): no depth message within "
+                    "slop (before the first complete group: the streams started apart)")
+    assert all(d.at_start and d.level == "info" for d in dropped)
+    # Later, the same is a warning.
+    groups, dropped = feed(sync, [("color", 200 * MS), ("depth", 206 * MS),
+                                  ("color", 240 * MS), ("depth", 241 * MS)])
+    assert groups == [{"color": 240 * MS, "depth": 241 * MS}]
+    text = next(d.describe() for d in dropped if d.stream == "color")
+    assert text == ("dropped color stamped 0.200000000 (unpaired): no depth message within "
                     "slop")
+    assert not any(d.at_start for d in dropped) and all(d.level == "warning" for d in dropped)
 
 
 def test_reordered_arrivals_pair_the_same():
@@ -128,7 +139,7 @@ def test_three_streams_choose_the_tightest_group():
     assert result.stamp_ns == {"color": 100 * MS, "depth": 104 * MS, "camera_info": 106 * MS}
     assert [(d.stream, d.stamp_ns, d.reason, d.missing) for d in result.dropped] == [
         ("depth", 91 * MS, "unpaired", ("camera_info",))]
-    assert result.dropped[0].describe().endswith("no camera_info message within slop")
+    assert "no camera_info message within slop" in result.dropped[0].describe()
 
     # With every partner within slop of both depth candidates, the looser one is told that a
     # tighter group won.
