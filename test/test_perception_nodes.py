@@ -338,16 +338,23 @@ def stamps_of(msgs) -> list[int]:
     return [stamp_to_ns(m.header.stamp) for m in msgs]
 
 
-def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
-    """With segmentation and inference in the graph, one frame at a time goes down the chain;
-    the newest frame waits for its result and goes out as soon as it comes back."""
+def ingest_with_frame_0_in_flight(rig_of, frame, max_wait_s: float):
+    """An ingest node with segmentation and inference stand-ins in the graph (the flow control
+    on) that has forwarded frame 0 and awaits its result: ``(rig, downstream, probe)``."""
     from ptpnet_ros.rgbd_ingest import RgbdIngestNode
 
-    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0, "max_wait_s": 1.0})
+    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0, "max_wait_s": max_wait_s})
     downstream = DownstreamProbe(rig)
     probe = IngestProbe(rig)
     probe.send(camera_msgs(frame, 0))
     probe.wait_outputs(1)
+    return rig, downstream, probe
+
+
+def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
+    """With segmentation and inference in the graph, one frame at a time goes down the chain;
+    the newest frame waits for its result and goes out as soon as it comes back."""
+    rig, downstream, probe = ingest_with_frame_0_in_flight(rig_of, frame, max_wait_s=1.0)
     probe.send(camera_msgs(frame, 1))
     probe.send(camera_msgs(frame, 2))
     downstream.idle()
@@ -376,13 +383,7 @@ def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
 def test_ingest_drops_a_frame_that_waited_too_long_for_the_next(rig_of, frame):
     """A waiting frame older than max_wait_s when its slot frees is dropped; the next camera
     frame then goes out as it comes."""
-    from ptpnet_ros.rgbd_ingest import RgbdIngestNode
-
-    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 30.0, "max_wait_s": 0.2})
-    downstream = DownstreamProbe(rig)
-    probe = IngestProbe(rig)
-    probe.send(camera_msgs(frame, 0))
-    probe.wait_outputs(1)
+    rig, downstream, probe = ingest_with_frame_0_in_flight(rig_of, frame, max_wait_s=0.2)
     probe.send(camera_msgs(frame, 1))
     downstream.idle(0.6)  # frame 1 waits longer than 0.2 s
     downstream.trajectory_for(0)
