@@ -6,10 +6,12 @@ So the path is a chain of segments, one per pair of consecutive dense joint poin
 (position, pass-through velocity, zero acceleration) to the next. Pass-through velocities follow
 the path's tangent, at most the velocity limit, and fade to zero at sharp corners, at the start
 and at the end. After timing, the sampled setpoints are checked against the limits and their
-FK hook path against the planned Cartesian path; where a segment drifts more than the bound,
-the pass-through velocities at its ends are halved and it is retimed, down to rest-to-rest
-phase-synchronised segments, which move on straight joint-space lines (those the IK densified
-for the bound).
+FK hook path against the planned Cartesian path. Where a segment drifts more than the bound, the
+speeds at its ends are halved (set to rest at once where halving did not help) and the speeds
+around them are planned anew to match; beside a point stopped so, the velocity follows the
+segment from it, which ruckig then phase-synchronises onto its straight joint-space line. At
+worst this ends in rest-to-rest phase-synchronised segments, which move on straight joint-space
+lines (those the IK densified for the bound).
 
 Units: radians, rad/s, rad/s², rad/s³, seconds; positions (K, 6) in the robot's joint order.
 """
@@ -36,6 +38,9 @@ SPEED_PLAN_FRACTION = 0.8
 OVERSHOOT_RAD = 0.002
 #: Halvings of a pass-through velocity next to a straying segment before it is set to zero.
 MAX_HALVINGS = 3
+#: A straying segment whose worst deviation after slowing down is still above this share of
+#: what it was gets its ends set to rest at once (see ``time_joint_path``).
+STALL_RATIO = 0.7
 #: Rounds of slowing down and retiming straying segments. A point is at rest after
 #: MAX_HALVINGS + 1 slow-downs, but a round judged fine on the segments' own samples can still
 #: stray at the setpoints' phase and take another round; 12 left an expert trajectory placed
@@ -148,15 +153,21 @@ def _reachable_speed(v0: float, cap: float, length: float, accel: float, jerk: f
 
 def pass_through_velocities(points: np.ndarray, limits: JointLimits,
                             corner_angle_deg: float = CORNER_ANGLE_DEG,
-                            limit_fraction: float = SPEED_PLAN_FRACTION) -> np.ndarray:
+                            limit_fraction: float = SPEED_PLAN_FRACTION,
+                            max_speed: np.ndarray | None = None) -> np.ndarray:
     """(M, 6) velocities at the joint points (M, 6), rad/s: zero at both ends; inside, along
-    the central-difference tangent at a path speed that (1) keeps every joint within its
-    velocity limit, (2) falls to zero at sharp corners (factor 1 on a straight path, 0 at
-    ``corner_angle_deg`` between the joint-space directions divided by the velocity limits),
-    and (3) can be reached from, and braked to, the neighbouring points' speeds over the
-    segment between them under ``limit_fraction`` of the acceleration and jerk limits
-    (a forward and a backward pass, jerk-limited with zero acceleration at every point, as
-    the segments are timed)."""
+    the central-difference tangent (beside a point ``max_speed`` stops: along the segment from
+    it, so that the segment phase-synchronises onto its straight line) at a path speed that
+    (1) keeps every joint within its velocity limit, (2) falls to zero at sharp corners
+    (factor 1 on a straight path, 0 at ``corner_angle_deg`` between the joint-space directions
+    divided by the velocity limits), and (3) can be reached from, and braked to, the
+    neighbouring points' speeds over the segment between them under ``limit_fraction`` of the
+    acceleration and jerk limits (a forward and a backward pass, jerk-limited with zero
+    acceleration at every point, as the segments are timed).
+
+    :param max_speed: (M,) optional further caps on the path speed (the norm of each
+        velocity) at the points: the timing's repair slows points down through it, so that
+        the neighbours' speeds are planned to match."""
     M = len(points)
     V = np.zeros_like(points)
     if M < 3:
@@ -173,6 +184,7 @@ def pass_through_velocities(points: np.ndarray, limits: JointLimits,
         seg_jerk = limit_fraction / np.abs(unit / jmax).max(axis=1)
     tangent = np.zeros_like(points)
     cap = np.zeros(M)
+    corner_cap = np.zeros(M)
     cos_max = math.cos(math.radians(corner_angle_deg))
     Dn = D / vmax
     norm_n = np.linalg.norm(Dn, axis=1)
@@ -186,7 +198,21 @@ def pass_through_velocities(points: np.ndarray, limits: JointLimits,
         if corner == 0.0 or chord_norm == 0.0:
             continue
         tangent[i] = chord / chord_norm
+        corner_cap[i] = corner
         cap[i] = corner / float(np.abs(tangent[i] / vmax).max())
+    if max_speed is not None:
+        cap = np.minimum(cap, max_speed)
+        # Beside a point the caps stop, the velocity follows the segment from it: a segment
+        # from rest to a velocity along its own direction phase-synchronises, i.e. runs on its
+        # straight joint-space line. (Beside the ends and sharp corners the tangent stays: on
+        # the benchmark trajectories, the segment's direction there gave slower motions.)
+        stopped = max_speed == 0.0
+        for i in range(1, M - 1):
+            if cap[i] == 0.0 or stopped[i - 1] == stopped[i + 1]:
+                continue
+            direction = unit[i - 1] if stopped[i - 1] else unit[i]
+            tangent[i] = direction
+            cap[i] = min(corner_cap[i] / float(np.abs(direction / vmax).max()), max_speed[i])
     speed = cap.copy()
     for i in range(M - 1):
         if moving[i]:
@@ -484,6 +510,10 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
     segments = [plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
                 for k in range(len(all_points) - 1)]
     halvings = np.zeros(len(all_points), dtype=np.int64)
+    # Each segment's worst deviation when its ends were last slowed down (inf: never).
+    slowed_from = np.full(len(all_points) - 1, np.inf)
+    # Path-speed caps the repairs set on the points (inf: none).
+    max_speed = np.full(len(points), np.inf)
     reference = _reference_paths(joint_path)
 
     def worst_of(P: np.ndarray, seg_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -521,15 +551,28 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
         # Slow down the pass-through points at both ends of every segment that strays: halve
         # their velocities a few times, then stop there. A rest-to-rest segment runs on the
         # straight joint-space line, which the IK kept within the bound.
-        touched = set()
+        slowed = False
         for k in bad.tolist():
+            # A segment that strays about as far after a slow-down as before does not stray
+            # for its speed: it cannot phase-synchronise (ruckig times each joint apart), which
+            # only the rest-to-rest segment fixes, so its ends stop at once.
+            stalled = worst[k] > STALL_RATIO * slowed_from[k]
             for i in (k, k + 1):
-                if V[i].any():
+                if i >= first and V[i].any():
                     halvings[i] += 1
-                    V[i] = 0.0 if halvings[i] > MAX_HALVINGS else 0.5 * V[i]
-                    touched.add(i)
-        if not touched:
+                    speed = 0.0 if stalled or halvings[i] > MAX_HALVINGS else 0.5
+                    max_speed[i - first] = speed * float(np.linalg.norm(V[i]))
+                    slowed = True
+            slowed_from[k] = worst[k]
+        if not slowed:
             break
+        # The neighbours' speeds are planned anew to match (a point slowed beside one at full
+        # speed makes its other segment detour).
+        V_new = pass_through_velocities(points, limits, max_speed=max_speed)
+        if transfer:
+            V_new = np.vstack([np.zeros_like(q_start), V_new])
+        touched = set(np.flatnonzero((V_new != V).any(axis=1)).tolist())
+        V = V_new
         # The loop's next round checks these repairs (the last round only checks), on each
         # replanned segment's own samples, all in one deviation check. Checked together, a
         # sample may get an upper bound of its deviation where alone it got the exact figure,

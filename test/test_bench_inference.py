@@ -66,3 +66,4 @@ def test_bench_motion_times_the_networks_trajectories_beside_the_easy_one(monkey
         assert 0 < out["network_total_ms_median"] <= out["network_total_ms_p95"]
         assert out["network_ik_ms_median"] > 0 and out["network_timing_ms_median"] > 0
         assert out["network_dense_points_median"] >= 9
+        assert 0 < out["network_path_duration_s_median"] < 60

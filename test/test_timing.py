@@ -188,7 +188,7 @@ def test_the_last_repair_round_is_checked_and_a_failure_names_a_figure_beyond_th
 
     from ptpnet_core import timing
 
-    W = make_transform(rot_z(-1.824), [0.432, 0.045, 0.0]) @ pick_waypoints((0.0, 0.0, 0.0))
+    W = make_transform(rot_z(2.697), [0.595, -0.249, 0.0]) @ pick_waypoints((0.0, 0.0, 0.0))
     path = robot.solve_trajectory_ik(W, robot.home)
     needed = time_joint_path(path, robot.limits, RATE).repair_rounds
     assert needed >= 2
@@ -227,6 +227,74 @@ def test_pass_through_velocities_properties(robot):
         for k in range(len(D)):
             assert _feasible_scale(V[k], V[k + 1], D[k], 0.8 * limits.acceleration,
                                    0.8 * limits.jerk) > 0.999
+
+
+def _smooth_path(robot, rng, n: int) -> np.ndarray:
+    """n joint points along a gently turning direction (corners well under 60 degrees)."""
+    direction = rng.normal(size=6)
+    steps = []
+    for _ in range(n - 1):
+        direction = direction / np.linalg.norm(direction) + rng.normal(0, 0.3, 6)
+        steps.append(0.06 * direction / np.linalg.norm(direction))
+    return robot.home + np.vstack([np.zeros(6), np.cumsum(steps, axis=0)])
+
+
+def test_beside_a_point_stopped_by_max_speed_the_velocity_follows_the_segment_from_it(robot):
+    """A segment from rest to a velocity along its own direction phase-synchronises: ruckig
+    moves it on the straight joint-space line. With the central-difference tangent there it
+    falls back to time synchronisation and bends."""
+    limits = robot.limits
+    rng = np.random.default_rng(5)
+    plan = _SegmentPlanner(limits)
+    bend_own, bend_tangent = [], []
+    for _ in range(10):
+        points = _smooth_path(robot, rng, 7)
+        free = pass_through_velocities(points, limits)
+        assert free[1:-1].any(axis=1).all()
+        V = pass_through_velocities(points, limits, max_speed=np.array(
+            [np.inf, np.inf, np.inf, 0.0, np.inf, np.inf, np.inf]))
+        np.testing.assert_array_equal(V[3], 0.0)
+        assert V[2].any() and V[4].any()
+        for i, d in ((2, points[3] - points[2]), (4, points[4] - points[3])):
+            cos = V[i] @ d / (np.linalg.norm(V[i]) * np.linalg.norm(d))
+            assert cos == pytest.approx(1.0, abs=1e-9)
+        # Elsewhere (here beside the ends) the tangent stays.
+        for i in (1, 5):
+            np.testing.assert_allclose(V[i] / np.linalg.norm(V[i]),
+                                       free[i] / np.linalg.norm(free[i]), atol=1e-12)
+        # The segment from the stopped point on, against the same speed along the tangent.
+        unit = (points[4] - points[3]) / np.linalg.norm(points[4] - points[3])
+        tangent = free[4] / np.linalg.norm(free[4])
+        for v1, out in ((V[4], bend_own), (np.linalg.norm(V[4]) * tangent, bend_tangent)):
+            trajectory = plan(points[3], np.zeros(6), points[4], v1)
+            Q = np.array([trajectory.at_time(t)[0]
+                          for t in np.linspace(0.0, trajectory.duration, 50)]) - points[3]
+            out.append(np.linalg.norm(Q - (Q @ unit)[:, None] * unit, axis=1).max())
+    assert max(bend_own) < 1e-9
+    assert min(bend_tangent) > 1e-5
+
+
+def test_max_speed_caps_the_points_and_the_neighbours_follow(robot):
+    limits = robot.limits
+    rng = np.random.default_rng(6)
+    slowed = 0
+    for _ in range(20):
+        points = _smooth_path(robot, rng, 10)
+        free = pass_through_velocities(points, limits)
+        share = rng.choice([0.0, 0.5, 1.0, np.inf], 10)
+        cap = np.where(np.isinf(share), np.inf,
+                       np.linalg.norm(free, axis=1) * np.where(np.isinf(share), 0.0, share))
+        V = pass_through_velocities(points, limits, max_speed=cap)
+        speed = np.linalg.norm(V, axis=1)
+        assert (speed <= cap * (1 + 1e-12)).all()
+        np.testing.assert_array_equal(V[cap == 0.0], 0.0)
+        # Neighbours of a slowed point slow down too, so every segment's change still fits.
+        slowed += int((speed < np.linalg.norm(free, axis=1) * (1 - 1e-9))[share > 0.5].sum())
+        D = np.diff(points, axis=0)
+        for k in range(len(D)):
+            assert _feasible_scale(V[k], V[k + 1], D[k], 0.8 * limits.acceleration,
+                                   0.8 * limits.jerk) > 0.999
+    assert slowed > 10
 
 
 def test_reachable_speed_is_the_largest_that_fits_its_length():

@@ -11,7 +11,9 @@ That trajectory is an easy one: 11 dense points, no repair round. The network's 
 are not, so the same work is also timed on them (``network_*``): the first ``--n`` (at most
 ``NETWORK_FRAMES``) held-out frames that ``ptpnet eval --seed`` renders, PtPNet on the rendered
 mask, the depth-guided refinement, the camera pose of ``config/calibration.yaml``, each solved
-once from home. Frames whose trajectory the arm cannot reach are counted, not timed.
+once from home. Frames whose trajectory the arm cannot reach are counted, not timed. Beside the
+planning times, ``network_path_duration_s_median`` is how long the arm takes for the hook path
+(the motion's duration after the transfer from home).
 """
 
 from __future__ import annotations
@@ -81,7 +83,8 @@ def _network_figures(robot, n: int, seed: int) -> dict:
     from ptpnet_core.timing import time_joint_path
 
     trajectories, frames = network_trajectories(min(n, NETWORK_FRAMES), seed)
-    ik_ms, timing_ms, total_ms, dense, repairs, unreachable = [], [], [], [], [], 0
+    ik_ms, timing_ms, total_ms, dense, repairs, durations = [], [], [], [], [], []
+    unreachable = 0
     for waypoints in trajectories:
         t0 = time.perf_counter()
         try:
@@ -97,6 +100,7 @@ def _network_figures(robot, n: int, seed: int) -> dict:
         total_ms.append((t2 - t0) * 1e3)
         dense.append(len(path.positions))
         repairs.append(trajectory.repair_rounds)
+        durations.append(trajectory.duration_s - trajectory.path_start_s)
     figures: dict = {"network_frames": frames, "network_timed": len(total_ms),
                      "network_unreachable": unreachable}
     if total_ms:
@@ -105,6 +109,8 @@ def _network_figures(robot, n: int, seed: int) -> dict:
             figures[f"network_{name}_median"], figures[f"network_{name}_p95"] = _stats(values)
         figures["network_dense_points_median"] = float(np.median(dense))
         figures["network_repair_rounds_median"] = float(np.median(repairs))
+        # How long the arm takes for the hook path itself (after the transfer from home).
+        figures["network_path_duration_s_median"] = float(np.median(durations))
     return figures
 
 
