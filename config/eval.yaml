@@ -58,6 +58,10 @@ refine:
   sphere_spacing_m: 0.004  # the hook's collision spheres, thinned to this spacing
   max_points: 20000        # visible points kept at most
   min_points: 50           # fewer visible points: no refinement
+  # A refined approach whose hook still passes more than this inside a visible shoe point is
+  # not executed (outcome unsafe_approach; the inference node does not publish it).
+  reject: true
+  reject_penetration_m: 0.0
 
 # Depth-guided mask completion (ptpnet_core.mask_completion; beyond the paper): the UNet picks
 # which blob standing out of the table plane is the shoe and the depth gives its outline where

@@ -31,3 +31,7 @@ inference:
       sphere_spacing_m: 0.004
       max_points: 20000
       min_points: 50
+      # Not published (logged, counted, and reported on /ptpnet/trajectory_rejected): a
+      # refined approach whose hook still passes more than this inside a visible shoe point.
+      reject: true
+      reject_penetration_m: 0.0

@@ -20,7 +20,9 @@ working band of 40–100 cm):
    ground-truth mask with ``gt_mask`` → PtPNet → 9 poses of
    E in the camera frame → the depth-guided clearance refinement (``ptpnet_core.refine``,
    as the cell's ``inference`` node does; ``refine.enabled: false`` leaves it out) → W by
-   ``T_W_camera`` → ``judge.densify_waypoints`` → ``judge.judge_pick``;
+   ``T_W_camera`` → ``judge.densify_waypoints`` → ``judge.judge_pick``. A refined approach
+   that still passes inside the visible shoe surface is not executed (``refine.reject``, as
+   the inference node does not publish it): outcome ``unsafe_approach``;
 5. the errors of the network's prediction (before the refinement) against the expert's
    trajectory for the same shoe and pose (the expert plan in S mapped by ``T_camera_shoe``):
    per waypoint, the translation distance and the rotation angle; and, as a reference, the
@@ -43,7 +45,7 @@ objects),
 outline),
 ``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
 trials), ``expert`` (the reference), ``refinement`` (how many predictions the refinement
-moved, and by how much) and per-trial records.
+moved, and by how much, and how many it rejected) and per-trial records.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ import numpy as np
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
 from ptpnet_core.mask_completion import Completion, CompletionConfig
-from ptpnet_core.refine import RefineConfig
+from ptpnet_core.refine import RefineConfig, rejection
 from ptpnet_core.segment import Segmentation, ZoomConfig, segment_frame
 
 SHOE_SETS = ("held-out", "train", "scans")
@@ -538,7 +540,7 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
         ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
         or a prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
-        ``max_shift_mm``).
+        ``max_shift_mm``, ``rejected``).
     :raises ConfigError: for n < 1 or no shoes.
     """
     from tqdm import tqdm
@@ -588,14 +590,17 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         try:
             trajectory_cam = np.asarray(trajectory_fn(frame, mask), dtype=np.float64)
             executed_cam = trajectory_cam
+            unsafe = ""
             if refine_fn is not None:
                 refinement = refine_fn(trajectory_cam, frame, mask)
                 executed_cam = refinement.trajectory
+                unsafe = rejection(refinement, config.refine)
                 record["refinement"] = {
                     "applied": bool(refinement.applied),
                     "intrusion_before_mm": 1e3 * refinement.intrusion_before_m,
                     "intrusion_after_mm": 1e3 * refinement.intrusion_after_m,
-                    "max_shift_mm": 1e3 * refinement.max_shift_m}
+                    "max_shift_mm": 1e3 * refinement.max_shift_m,
+                    "rejected": bool(unsafe)}
             reach = float(np.linalg.norm(executed_cam[:, :3, 3], axis=1).max())
             if reach > config.max_reach_m:
                 raise GeometryError(f"a predicted waypoint is {reach:.2f} m from the camera, "
@@ -607,10 +612,15 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
                 f"no trajectory to execute: {exc}"
             trajectory_cam = None
         else:
-            verdict = judge_pick(shoe, T_W_shoe, path_W, setup.hook, setup.judge,
-                                 sdf=entry.sdf)
-            verdict_outcome, success, message = verdict.outcome.value, verdict.success, \
-                verdict.message
+            if unsafe:
+                # Not executed, as the cell's inference node does not publish it.
+                verdict_outcome, success, message = Outcome.UNSAFE_APPROACH.value, False, \
+                    f"not executed: {unsafe}"
+            else:
+                verdict = judge_pick(shoe, T_W_shoe, path_W, setup.hook, setup.judge,
+                                     sdf=entry.sdf)
+                verdict_outcome, success, message = verdict.outcome.value, verdict.success, \
+                    verdict.message
         record.update(success=bool(success), outcome=verdict_outcome, message=message)
         if entry.expert_S is not None:
             expert_cam = frame.T_camera_shoe @ entry.expert_S
@@ -716,6 +726,7 @@ def summarise(records: list[dict]) -> dict:
             "short_of_clearance": sum(r["intrusion_before_mm"] > 0 for r in refined),
             "moved": len(moved),
             "still_short": sum(r["intrusion_after_mm"] > 0.2 for r in refined),
+            "rejected": sum(bool(r.get("rejected")) for r in refined),
             "max_shift_mm_median": float(np.median([r["max_shift_mm"] for r in moved]))
             if moved else None}
     figures["plans"] = {r["shoe"]: r["plan_status"] for r in records if "plan_status" in r}

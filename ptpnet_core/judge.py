@@ -94,6 +94,10 @@ class Outcome(enum.Enum):
     NO_ENGAGEMENT = "no_engagement"
     SLIPS_OFF = "slips_off"
     BAD_INPUT = "bad_input"
+    #: Not executed: the refined approach would still pass inside the shoe surface the camera
+    #: sees (``ptpnet_core.refine.rejection``). The cell and the evaluation give it; the judge
+    #: never does.
+    UNSAFE_APPROACH = "unsafe_approach"
 
 
 @dataclass(frozen=True)

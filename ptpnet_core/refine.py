@@ -117,6 +117,14 @@ class RefineConfig:
         "description": "visible points kept at most (evenly strided)", "range": (100, 10**7)})
     min_points: int = field(default=50, metadata={
         "description": "fewer visible points than this: no refinement", "range": (1, 10**6)})
+    reject: bool = field(default=True, metadata={
+        "description": "reject a trajectory whose refined approach still passes more than "
+                       "reject_penetration_m inside the visible shoe surface: the inference "
+                       "node does not publish it, the cell and ptpnet eval do not execute it"})
+    reject_penetration_m: float = field(default=0.0, metadata={
+        "description": "how far the hook's surface may still pass inside a visible shoe point "
+                       "after the refinement before the trajectory is rejected, metres",
+        "range": (0.0, 0.05)})
 
     def __post_init__(self) -> None:
         check_ranged_fields(self, "refine")
@@ -152,6 +160,24 @@ class Refinement:
     @property
     def max_shift_m(self) -> float:
         return float(np.linalg.norm(self.shifts_m, axis=1).max())
+
+
+def rejection(refinement: Refinement, config: RefineConfig) -> str:
+    """Why the refined trajectory must not be executed, or "" when it may be: with
+    ``config.reject``, its approach still passes more than ``reject_penetration_m`` inside a
+    visible shoe point (the shortfall below r + clearance, less the clearance, is how far the
+    hook's surface reaches past the point). The check a MoveIt user gets from the planning
+    scene: a plan that collides with what the camera sees is not executed. Measured on
+    held-out seeds 0 and 1 before it existed: all 13 of 200 trials that ended so penetrated
+    the shoe, and 162 of the 187 that stayed within 2 mm of the clearance picked."""
+    if not (config.enabled and config.reject):
+        return ""
+    depth = refinement.intrusion_after_m - config.clearance_m
+    if depth <= config.reject_penetration_m:
+        return ""
+    return (f"the approach still passes {depth * 1e3:.1f} mm inside the shoe surface the camera "
+            f"sees after the refinement (refine.reject_penetration_m "
+            f"{config.reject_penetration_m * 1e3:.1f} mm): a collision, not executed")
 
 
 def _check_inputs(T: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray) -> None:

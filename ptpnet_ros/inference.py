@@ -6,13 +6,19 @@ In:  ``/ptpnet/masked/gray``, ``/ptpnet/masked/depth``, ``/ptpnet/masked/camera_
 Out: ``/ptpnet/trajectory`` (``geometry_msgs/PoseArray``: N poses ``T_camera_E`` of the hook
      tool frame in the image's optical frame, stamp = the image's; latched),
      ``/ptpnet/trajectory_markers`` (the path as a line strip plus axes; latched),
-     ``/diagnostics`` every ``diagnostics_period_s``: latency, frames in/out/replaced/refined,
-     errors.
+     ``/diagnostics`` every ``diagnostics_period_s``: latency, frames in/out/replaced/refined/
+     rejected, errors,
+     ``/ptpnet/trajectory_rejected`` (``diagnostic_msgs/DiagnosticStatus``, one per rejected
+     frame: ``stamp`` as ``ptpnet_ros.motion_status`` writes it, ``penetration_mm``, and why).
 
 Before publishing, the depth-guided clearance refinement (``ptpnet_core.refine``, parameters
 ``refine.*``) pushes the predicted approach waypoints off the shoe surface that this frame's
 masked depth shows (the goal by at most ``refine.max_goal_shift_m``). ``refine.enabled:
-false`` publishes the network's waypoints as they come, as the paper does.
+false`` publishes the network's waypoints as they come, as the paper does. A frame whose refined
+approach still passes inside the visible shoe surface (``refine.reject``,
+``refine.reject_penetration_m``; ``ptpnet_core.refine.rejection``) gets no trajectory: it would
+drive the hook into what the camera sees. It is logged, counted and reported on
+``/ptpnet/trajectory_rejected``, where ``pick_coordinator`` hears why no trajectory comes.
 
 No backlog, ever: a frame that arrives while the network is busy replaces the one waiting in a
 one-slot mailbox (the replaced one is counted as dropped), and a worker thread runs the network
@@ -40,7 +46,8 @@ from ptpnet_core.errors import ConfigError, PtpnetError
 from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import TrajectoryPredictor
-from ptpnet_core.refine import RefineConfig, refine_trajectory
+from ptpnet_core.refine import RefineConfig, refine_trajectory, rejection
+from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     ConversionError,
@@ -149,6 +156,7 @@ class _Stats:
     received: int = 0
     processed: int = 0
     refined: int = 0
+    rejected: int = 0
     errors: int = 0
     latencies_ms: list[float] = field(default_factory=list)
     last_latency_ms: float = float("nan")
@@ -181,6 +189,8 @@ class InferenceNode(Node):
                                                 qos.LATCHED)
         self.pub_diagnostics = qos.create_publisher(self, DiagnosticArray, "/diagnostics",
                                                     qos.DIAGNOSTICS)
+        self.pub_rejected = qos.create_publisher(self, DiagnosticStatus,
+                                                 "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
         # Subscriptions and the diagnostics timer stay in the default mutually exclusive group:
         # they are quick and share the synchroniser. The network runs on its own thread (below),
         # not in an executor callback group, so the no-backlog mailbox works the same under any
@@ -222,7 +232,7 @@ class InferenceNode(Node):
             s = self.stats
             values = {
                 "frames_received": s.received, "frames_processed": s.processed,
-                "frames_refined": s.refined,
+                "frames_refined": s.refined, "frames_rejected": s.rejected,
                 "frames_replaced": self.mailbox.replaced, "errors": s.errors,
                 "latency_last_ms": s.last_latency_ms, "age_last_ms": s.last_age_ms,
                 "latency_mean_ms": float(np.mean(window)) if window else float("nan"),
@@ -280,6 +290,20 @@ class InferenceNode(Node):
             self.log.report("refined", f"refinement: {refinement.reason}", level="info")
         T_camera_E = refinement.trajectory
         stamp = gray_msg.header.stamp
+        unsafe = rejection(refinement, self.config.refine)
+        if unsafe:
+            self.log.report("rejected", f"no trajectory for the frame of {ms.stamp_key(stamp)}: "
+                                        f"{unsafe}", level="warning")
+            penetration_mm = (refinement.intrusion_after_m - self.config.refine.clearance_m) * 1e3
+            self.pub_rejected.publish(ms.make_status(
+                NODE_NAME, ms.WARN, unsafe, {"stamp": ms.stamp_key(stamp),
+                                             "penetration_mm": penetration_mm,
+                                             "reason": unsafe}))
+            with self._stats_lock:
+                self.stats.processed += 1
+                self.stats.refined += refinement.applied
+                self.stats.rejected += 1
+            return
         frame_id = gray_msg.header.frame_id or DEFAULT_FRAME
         self.pub_trajectory.publish(matrices_to_pose_array(T_camera_E, frame_id, stamp))
         self.pub_markers.publish(trajectory_markers(

@@ -2,7 +2,10 @@
 fresh frame → trajectory → execution → result.
 
 1. Wait for a ``/ptpnet/trajectory_robot`` (PoseArray in ``base_link``) whose image stamp is
-   newer than the call, so the pick uses a frame taken after it was asked for.
+   newer than the call, so the pick uses a frame taken after it was asked for. Where the
+   inference node rejects the frames since the call instead (``/ptpnet/trajectory_rejected``:
+   the refined approach would pass inside the shoe surface the camera sees), the pick fails as
+   ``unsafe_approach`` with its reason, and nothing moves.
 2. Publish it on ``/ptpnet/execute_trajectory`` (the only way anything makes the robot move) and
    wait for ``trajectory_streamer`` to accept or refuse it on ``/ptpnet/execution_status``.
 3. Wait until the streamer is done (or aborted), then, with ``expect_judge``, for the
@@ -51,6 +54,8 @@ STAGES = (("image_to_trajectory", "image → trajectory"),
 CAMERA_COPY_WAIT_S = 2.0
 #: Messages kept per topic for the waiting call (a few seconds of trajectories at 30 Hz).
 INBOX_SIZE = 64
+#: While waiting for a trajectory, how often the rejections are looked at, seconds.
+REJECTION_POLL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,11 @@ class CoordinatorConfig:
     trajectory_timeout_s: float = field(default=5.0, metadata={
         "description": "longest wait for a trajectory from a frame newer than the call, "
                        "seconds", "range": (0.01, 600.0)})
+    rejections_to_refuse: int = field(default=5, metadata={
+        "description": "the pick fails as unsafe_approach once the inference node has "
+                       "rejected this many frames newer than the call before any trajectory "
+                       "came (each: its refined approach passes inside the visible shoe)",
+        "range": (1, 10000)})
     accept_timeout_s: float = field(default=2.0, metadata={
         "description": "longest wait for trajectory_streamer to accept or refuse, seconds",
         "range": (0.01, 600.0)})
@@ -114,6 +124,11 @@ class _Inbox:
                     return None
                 self._cond.wait(remaining)
 
+    def matching(self, match: Callable[[Any], bool]) -> list[tuple[int, Any]]:
+        """The kept ``(arrival_ns, item)`` whose item matches, oldest first (no wait)."""
+        with self._cond:
+            return [entry for entry in self._items if match(entry[1])]
+
     def close(self) -> None:
         with self._cond:
             self._closed = True
@@ -140,6 +155,7 @@ class PickCoordinator(Node):
         self._robot_trajectories = _Inbox()
         self._statuses = _Inbox()
         self._results = _Inbox()
+        self._rejections = _Inbox()
         # The service waits (blocking, in its own thread) for messages that other callbacks of
         # this node deliver, and a second call must be answered "busy" while the first waits:
         # so every callback is in one reentrant group and main() spins a multi-threaded
@@ -161,6 +177,9 @@ class PickCoordinator(Node):
         qos.create_subscription(self, DiagnosticStatus, "/sim_arm/pick_result",
                                 self._inbox_callback(self._results, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
+        qos.create_subscription(self, DiagnosticStatus, "/ptpnet/trajectory_rejected",
+                                self._inbox_callback(self._rejections, ms.status_values),
+                                qos.DIAGNOSTICS, callback_group=group)
         self.create_service(Trigger, "/pick_shoe", self._on_pick, callback_group=group)
         self.get_logger().info("ready: /pick_shoe")
 
@@ -174,7 +193,7 @@ class PickCoordinator(Node):
     def destroy_node(self) -> None:
         # Wake a call that is waiting, so that shutdown never waits out its timeouts.
         for inbox in (self._camera_trajectories, self._robot_trajectories, self._statuses,
-                      self._results):
+                      self._results, self._rejections):
             inbox.close()
         super().destroy_node()
 
@@ -226,11 +245,7 @@ class PickCoordinator(Node):
         call_ns = self.get_clock().now().nanoseconds
         report: dict[str, Any] = {"stamp": ""}
         try:
-            arrival_ns, trajectory = self._wait(
-                self._robot_trajectories, lambda m: stamp_to_ns(m.header.stamp) > call_ns,
-                cfg.trajectory_timeout_s, "no_trajectory",
-                f"no trajectory from /ptpnet/trajectory_robot within "
-                f"{cfg.trajectory_timeout_s:g} s: is the inference node running?")
+            arrival_ns, trajectory = self._wait_for_trajectory(call_ns)
             arrival_ns, trajectory, camera = self._with_camera_copy(arrival_ns, trajectory)
             stamp_ns = stamp_to_ns(trajectory.header.stamp)
             stamp = ms.stamp_key(trajectory.header.stamp)
@@ -285,6 +300,35 @@ class PickCoordinator(Node):
         except _PickError as exc:
             report.update(success=False, outcome=exc.outcome, message=str(exc))
             return report
+
+    def _wait_for_trajectory(self, call_ns: int) -> tuple[int, PoseArray]:
+        """The first robot-frame trajectory from a frame newer than the call, ``(arrival_ns,
+        msg)``. The inference node publishes none for a frame it rejects (its refined approach
+        passes inside the visible shoe), and says so on ``/ptpnet/trajectory_rejected``: after
+        ``rejections_to_refuse`` such frames, or at the timeout with one among them, the pick
+        fails as ``unsafe_approach`` with the inference node's reason."""
+        cfg = self.config
+
+        def newer(values: dict) -> bool:
+            return ms.stamp_key_to_ns(values.get("stamp", "")) > call_ns
+
+        deadline = time.monotonic() + cfg.trajectory_timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            found = self._robot_trajectories.wait_for(
+                lambda m: stamp_to_ns(m.header.stamp) > call_ns,
+                min(REJECTION_POLL_S, max(remaining, 0.0)))
+            if found is not None:
+                return found
+            rejected = self._rejections.matching(newer)
+            if rejected and (len(rejected) >= cfg.rejections_to_refuse or remaining <= 0):
+                raise _PickError("unsafe_approach", f"not executed: the inference node "
+                                 f"rejected the {len(rejected)} frame(s) since the call; the "
+                                 f"last: {rejected[-1][1].get('reason', '')}")
+            if remaining <= 0:
+                raise _PickError("no_trajectory", f"no trajectory from /ptpnet/trajectory_robot "
+                                                  f"within {cfg.trajectory_timeout_s:g} s: is "
+                                                  f"the inference node running?")
 
     def _wait(self, inbox: _Inbox, match: Callable[[Any], bool], timeout_s: float,
               outcome: str, message: str) -> tuple[int, Any]:

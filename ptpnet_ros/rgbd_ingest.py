@@ -16,8 +16,10 @@ Flow control (``max_in_flight``, beyond the paper). A 30 Hz camera gives the per
 more frames than two CPU cores can segment and infer. Forwarded all, each stage stays busy, a
 new frame waits for the one before it, and ``segmentation`` and ``inference`` compete for the
 cores: each takes twice as long as alone. So at most ``max_in_flight`` forwarded frames are
-awaiting their result. A frame's result is its trajectory on ``/ptpnet/trajectory``, or its
-empty ``/ptpnet/mask`` (no shoe: no trajectory comes). A frame that finds the limit reached waits,
+awaiting their result. A frame's result is its trajectory on ``/ptpnet/trajectory``, its
+empty ``/ptpnet/mask`` (no shoe: no trajectory comes), or its rejection on
+``/ptpnet/trajectory_rejected`` (the inference node publishes no trajectory whose approach stays
+inside the visible shoe). A frame that finds the limit reached waits,
 and a newer one replaces it. Once a result comes back, the waiting frame goes out, if it has
 waited at most ``max_wait_s``; an older one is dropped (``frames_stale``) and the next camera
 frame goes out the moment it comes. A chain that takes 40–50 ms a frame behind a camera whose
@@ -37,12 +39,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from ptpnet_core.camera import PinholeCamera
 from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     ConversionError,
@@ -216,6 +220,11 @@ class RgbdIngestNode(Node):
                                         self._on_trajectory, qos.LATCHED),
                 qos.create_subscription(self, Image, "/ptpnet/mask", self._on_mask, qos.IMAGE),
             ]
+            # A result too, but not needed for the gate to act (an inference node that never
+            # rejects need not publish it).
+            self.rejection_sub = qos.create_subscription(
+                self, DiagnosticStatus, "/ptpnet/trajectory_rejected", self._on_rejected,
+                qos.DIAGNOSTICS)
         flow = (f"at most {self.config.max_in_flight} frame(s) in flight" if
                 self.config.max_in_flight else "every frame forwarded")
         self.get_logger().info(
@@ -289,6 +298,11 @@ class RgbdIngestNode(Node):
 
     def _on_trajectory(self, msg: PoseArray) -> None:
         self._done(stamp_to_ns(msg.header.stamp))
+
+    def _on_rejected(self, msg: DiagnosticStatus) -> None:
+        stamp_ns = ms.stamp_key_to_ns(ms.status_values(msg).get("stamp", ""))
+        if stamp_ns >= 0:
+            self._done(stamp_ns)
 
     def _on_mask(self, msg: Image) -> None:
         stamp_ns = stamp_to_ns(msg.header.stamp)

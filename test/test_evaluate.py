@@ -251,9 +251,32 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     figures = summarise(records)
     assert figures["successes"] == 0 and figures["translation_error_mm"]["mean"] < 1e-6
     assert records[0]["refinement"] == {"applied": True, "intrusion_before_mm": 4.0,
-                                        "intrusion_after_mm": 0.0, "max_shift_mm": 100.0}
+                                        "intrusion_after_mm": 0.0, "max_shift_mm": 100.0,
+                                        "rejected": False}
     assert figures["refinement"] == {"trials": 2, "short_of_clearance": 2, "moved": 2,
-                                     "still_short": 0, "max_shift_mm_median": 100.0}
+                                     "still_short": 0, "rejected": 0,
+                                     "max_shift_mm_median": 100.0}
+
+    # The oracle's own trajectory, but a refinement that leaves the hook 2 mm inside a visible
+    # point (5 mm short of the 3 mm clearance): not executed, whatever the judge would say.
+    def stays_inside(T, frame, mask):
+        return Refinement(T.copy(), np.zeros((len(T), 3)), 0.006, 0.005, 30, True, "short")
+
+    records = run_trials(oracle, None, ["pump_000"], 2, 7, eval_config, setup, progress=False,
+                         refine_fn=stays_inside)
+    figures = summarise(records)
+    assert figures["successes"] == 0
+    assert figures["outcomes"][Outcome.UNSAFE_APPROACH.value] == 2
+    assert records[0]["message"].startswith("not executed: the approach still passes 2.0 mm "
+                                            "inside the shoe surface the camera sees")
+    assert records[0]["refinement"]["rejected"] is True
+    assert figures["refinement"]["rejected"] == 2
+    # Allowed 2.5 mm inside, the same trials are executed and pick.
+    lenient = replace(eval_config, refine=replace(eval_config.refine,
+                                                  reject_penetration_m=0.0025))
+    records = run_trials(oracle, None, ["pump_000"], 2, 7, lenient, setup, progress=False,
+                         refine_fn=stays_inside)
+    assert summarise(records)["successes"] == 2
 
     records = run_trials(gives_up, lambda f: np.zeros_like(f.mask), ["pump_000"], 1, 7,
                          eval_config, setup, progress=False)

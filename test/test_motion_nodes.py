@@ -504,6 +504,57 @@ def test_coordinator_refuses_a_second_call_at_once_and_fails_clearly_without_tra
     assert report["outcome"] == "no_trajectory" and report["success"] == "false"
 
 
+def test_coordinator_fails_as_unsafe_when_the_inference_node_rejects_the_frames(graph):
+    """Rejections of frames older than the call do not count; once ``rejections_to_refuse``
+    newer ones came and no trajectory, the pick fails with the inference node's reason, long
+    before the trajectory timeout, and nothing is sent for execution."""
+    _, client = coordinator_client(graph, trajectory_timeout_s=30.0, rejections_to_refuse=3)
+    probe = graph.probe
+    rejected_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/trajectory_rejected",
+                                          qos.DIAGNOSTICS)
+    executed = refusing_streamer(graph)
+    graph.wait_matched(rejected_pub)
+
+    def reject(stamp) -> None:
+        rejected_pub.publish(ms.make_status("inference", ms.WARN, "inside", {
+            "stamp": ms.stamp_key(stamp), "penetration_mm": 4.0,
+            "reason": "the approach still passes 4.0 mm inside the shoe surface"}))
+
+    for _ in range(5):
+        reject(ns_to_stamp(probe.get_clock().now().nanoseconds - 10 * 10**9))
+    started = time.monotonic()
+    camera = probe.create_timer(0.05, lambda: reject(now_stamp(probe)))
+    future, done = call(client)
+    assert done.wait(WAIT_S)
+    camera.cancel()
+    answer = future.result()
+    assert answer.success is False
+    import re
+
+    found = re.match(r"unsafe_approach: not executed: the inference node rejected the (\d+) "
+                     r"frame\(s\) since the call; the last: the approach still passes 4\.0 mm "
+                     r"inside the shoe surface", answer.message)
+    assert found, answer.message
+    assert int(found.group(1)) >= 3
+    assert time.monotonic() - started < 10.0
+    assert executed.items == []
+
+
+def test_coordinator_ignores_rejections_of_frames_older_than_the_call(graph):
+    _, client = coordinator_client(graph, trajectory_timeout_s=1.0, rejections_to_refuse=1)
+    probe = graph.probe
+    rejected_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/trajectory_rejected",
+                                          qos.DIAGNOSTICS)
+    graph.wait_matched(rejected_pub)
+    old = ns_to_stamp(probe.get_clock().now().nanoseconds - 10 * 10**9)
+    rejected_pub.publish(ms.make_status("inference", ms.WARN, "inside", {
+        "stamp": ms.stamp_key(old), "reason": "old frame"}))
+    future, done = call(client)
+    assert done.wait(WAIT_S)
+    assert future.result().message.startswith("no_trajectory: no trajectory from "
+                                              "/ptpnet/trajectory_robot within 1 s")
+
+
 def test_coordinator_logs_a_failed_answer_after_a_successful_one(graph):
     # rclpy raises ValueError when one call site logs at two severities; the coordinator once
     # logged its answers through one such site and died at its first failure after a success.

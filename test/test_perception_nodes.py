@@ -43,6 +43,7 @@ from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
 from ptpnet_core.refine import RefineConfig, refine_trajectory
 from ptpnet_core.render import SceneRenderer, random_scene, upright_pose
 from ptpnet_core.se3 import invert, is_rotation, make_transform, sample_uniform_rotations
+from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     camera_to_camera_info,
@@ -316,12 +317,18 @@ class DownstreamProbe:
         self.rig = rig
         self.trajectory = create(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
         self.mask = create(Image, "/ptpnet/mask", qos.IMAGE)
+        self.rejected = create(DiagnosticStatus, "/ptpnet/trajectory_rejected",
+                               qos.DIAGNOSTICS)
 
     def trajectory_for(self, k: int) -> None:
         msg = PoseArray()
         msg.header.stamp = stamp(k)
         msg.header.frame_id = FRAME
         self.trajectory.publish(msg)
+
+    def rejection_for(self, k: int) -> None:
+        self.rejected.publish(ms.make_status("inference", ms.WARN, "inside the shoe",
+                                             {"stamp": ms.stamp_key(stamp(k))}))
 
     def mask_for(self, frame, k: int, shoe: bool) -> None:
         mask = (frame.mask if shoe else np.zeros_like(frame.mask)).astype(np.uint8) * 255
@@ -376,6 +383,13 @@ def test_ingest_holds_frames_while_one_awaits_its_result(rig_of, frame):
     probe.send(camera_msgs(frame, 3))
     probe.wait_outputs(3)
     assert stamps_of(probe.gray)[-1] == stamp_to_ns(stamp(3))
+    # So is a rejection: inference publishes no trajectory whose approach stays in the shoe.
+    probe.send(camera_msgs(frame, 4))
+    downstream.idle()
+    assert len(probe.gray) == 3
+    downstream.rejection_for(3)
+    probe.wait_outputs(4)
+    assert stamps_of(probe.gray)[-1] == stamp_to_ns(stamp(4))
     assert stamps_of(probe.depth_out) == stamps_of(probe.gray) == stamps_of(probe.info_out)
     assert rig.node.frames_timed_out == 0
 
@@ -729,7 +743,10 @@ def test_inference_refines_the_approach_off_the_visible_shoe_unless_disabled(rig
     assert expected.applied and expected.intrusion_before_m > 0.003
     for enabled in (True, False):
         rig = rig_of(InferenceNode, {"model_path": str(ptpnet_checkpoint(tmp_path / "p.pt")),
-                                     "refine.enabled": enabled, "log_period_s": 0.0})
+                                     "refine.enabled": enabled, "log_period_s": 0.0,
+                                     # It stays 4 mm short, 1 mm inside the shoe: published
+                                     # only without the rejection (tested below).
+                                     "refine.reject": False})
         rig.node.predictor = FixedPredictor(T)
         probe = InferenceProbe(rig)
         probe.send(frame, 0)
@@ -743,6 +760,49 @@ def test_inference_refines_the_approach_off_the_visible_shoe_unless_disabled(rig
             np.testing.assert_allclose(published, T, atol=1e-6)
             assert rig.node.stats.refined == 0
         rig.close()
+
+
+def test_inference_publishes_no_trajectory_whose_approach_stays_inside_the_shoe(rig_of,
+                                                                               frame, tmp_path):
+    """An approach the refinement cannot get out of the visible surface (here it may move
+    0.5 mm) is not published: the node says why on /ptpnet/trajectory_rejected, counts it,
+    and publishes the next frame's trajectory as usual. With ``refine.reject`` off the same
+    trajectory goes out."""
+    from ptpnet_ros.inference import InferenceNode
+
+    T = through_the_shoe(frame)
+    params = {"model_path": str(ptpnet_checkpoint(tmp_path / "p.pt")), "log_period_s": 0.0,
+              "refine.max_shift_m": 0.0005, "refine.max_goal_shift_m": 0.0005}
+    rig = rig_of(InferenceNode, params)
+    rig.node.predictor = FixedPredictor(T)
+    probe = InferenceProbe(rig)
+    rejected = rig.collect(DiagnosticStatus, "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
+    rig.wait_matched()
+    probe.send(frame, 0)
+    rig.spin_until(lambda: rejected, "the rejection")
+    values = {kv.key: kv.value for kv in rejected[0].values}
+    assert values["stamp"] == f"{stamp(0).sec}.{stamp(0).nanosec:09d}"
+    assert float(values["penetration_mm"]) > 0
+    assert "inside the shoe surface the camera sees" in rejected[0].message
+    assert rejected[0].level == DiagnosticStatus.WARN
+    assert rig.node.stats.rejected == 1 and "not executed" in rig.node.log.last["rejected"]
+    # A clear approach in the next frame is published: the node keeps serving.
+    clear = T.copy()
+    clear[:, 2, 3] -= 0.1  # 10 cm toward the camera, off the shoe
+    rig.node.predictor = FixedPredictor(clear)
+    probe.send(frame, 1)
+    rig.spin_until(lambda: probe.trajectories, "the next frame's trajectory")
+    assert same_stamp(probe.trajectories[0].header.stamp, stamp(1))
+    assert len(rejected) == 1
+    rig.close()
+
+    rig = rig_of(InferenceNode, {**params, "refine.reject": False})
+    rig.node.predictor = FixedPredictor(T)
+    probe = InferenceProbe(rig)
+    probe.send(frame, 0)
+    rig.spin_until(lambda: probe.trajectories, "the trajectory without the check")
+    assert rig.node.stats.rejected == 0
+    rig.close()
 
 
 def test_inference_reports_an_empty_mask_and_carries_on(rig_of, frame, tmp_path):

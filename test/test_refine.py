@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError
 from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
-from ptpnet_core.refine import RefineConfig, refine_trajectory, visible_points
+from ptpnet_core.refine import RefineConfig, refine_trajectory, rejection, visible_points
 
 W, H = 160, 120
 K = np.array([[150.0, 0.0, 80.0], [0.0, 150.0, 60.0], [0.0, 0.0, 1.0]])
@@ -121,6 +121,30 @@ def test_a_clear_approach_is_left_alone(hook):
     np.testing.assert_array_equal(result.trajectory, T)
     assert result.intrusion_before_m == result.intrusion_after_m == 0.0
     assert not result.shifts_m.any()
+
+
+def test_an_approach_left_inside_the_visible_surface_is_rejected(hook):
+    depth, mask = wall()
+    # E's origin on the wall: the rod's spheres sit half in it. With 1 mm of shift allowed the
+    # refinement cannot get them out.
+    T = trajectory(WALL_Z)
+    stuck = RefineConfig(max_shift_m=0.001, max_goal_shift_m=0.0005)
+    result = refine_trajectory(T, depth, mask, K, hook, stuck)
+    inside = result.intrusion_after_m - stuck.clearance_m
+    assert inside > 0.001
+    why = rejection(result, stuck)
+    assert f"passes {inside * 1e3:.1f} mm inside the shoe surface" in why
+    assert "not executed" in why
+    # Allowed that deep, or with the check off, it passes.
+    assert rejection(result, replace(stuck, reject_penetration_m=inside + 1e-4)) == ""
+    assert rejection(result, replace(stuck, reject=False)) == ""
+    # Without the refinement nothing is measured, so nothing is rejected.
+    off = replace(stuck, enabled=False)
+    assert rejection(refine_trajectory(T, depth, mask, K, hook, off), off) == ""
+    # With room to move, the refinement clears the same approach: nothing to reject.
+    cleared = refine_trajectory(T, depth, mask, K, hook, RefineConfig())
+    assert cleared.intrusion_after_m <= RefineConfig().clearance_m
+    assert rejection(cleared, RefineConfig()) == ""
 
 
 def test_disabled_or_nothing_visible_changes_nothing(hook):
