@@ -5,10 +5,12 @@ Every node is its own process, ``python -m ptpnet_ros.<node> --ros-args --params
 config/<node>.yaml ...``, on a ROS domain of this run's own (so that runs and tests going on at
 the same time do not meet), with its log in ``--log-dir``. The runner waits (bounded) until the
 graph is up, then for each pick calls ``/sim_camera/reset`` (a new scene) and ``/pick_shoe``,
-and reads the coordinator's report. It prints the success rate and a latency table (median and
-p95 per stage), or with ``--json`` the figures. Shutdown is always clean: SIGINT to every node,
-a bounded wait, then SIGTERM and SIGKILL for any that is left; children also get SIGTERM from
-the kernel should this process die without a chance to clean up.
+and reads the coordinator's report. It prints the success rate (also per shoe family, from the
+scene each reset drew) and a latency table (median and p95 per stage), or with ``--json`` the
+figures (``per_shoe`` and ``per_family`` as ``ptpnet eval`` gives them). Shutdown is always
+clean: SIGINT to every node, a bounded wait, then SIGTERM and SIGKILL for any that is left;
+children also get SIGTERM from the kernel should this process die without a chance to clean
+up.
 
 Environment: the children inherit this interpreter's environment, including what the ROS
 wheels' bootstrapper (``ros_wheels_bootstrapper``) set up when this process started
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import json
 import math
 import os
 import signal
@@ -294,11 +297,13 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
         say(f"graph up in {figures['startup_s']:.1f} s")
         for i in range(1, args.picks + 1):
             procs.check_alive()
+            scene: dict = {}
             if "sim_camera" in nodes:
                 reset = client.call("/sim_camera/reset", 30.0, procs.check_alive)
                 if reset is None or not reset.success:
                     why = "no answer within 30 s" if reset is None else reset.message
                     raise CellError(f"/sim_camera/reset failed: {why}")
+                scene = _scene_of(reset.message)
             t_call = time.monotonic()
             answer = client.call("/pick_shoe", args.timeout, procs.check_alive)
             if answer is None:
@@ -315,6 +320,9 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
                 pick["max_deviation_m"] = _number(report.get("max_deviation_m"))
             else:
                 pick["outcome"] = "no_report"
+            # The scene's shoe, also for a pick that never reached the judge.
+            if scene.get("shoe"):
+                pick["shoe"], pick["family"] = scene["shoe"], scene.get("family", "")
             figures["picks"].append(pick)
             say(f"pick {i}/{args.picks}: {answer.message}")
     finally:
@@ -329,6 +337,12 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
     for p in picks:
         outcomes[p["outcome"]] = outcomes.get(p["outcome"], 0) + 1
     figures["outcomes"] = outcomes
+    for key, field_name in (("per_shoe", "shoe"), ("per_family", "family")):
+        groups: dict[str, list[bool]] = {}
+        for p in picks:
+            if p.get(field_name):
+                groups.setdefault(p[field_name], []).append(p["success"])
+        figures[key] = {name: _rate(sum(runs), len(runs)) for name, runs in sorted(groups.items())}
     figures["latency_ms"] = {key[:-3]: stats([p.get(key) for p in picks]) for key, _ in STAGES}
     deviations = [p.get("max_deviation_m") for p in picks]
     deviations = [d for d in deviations if d is not None and math.isfinite(d)]
@@ -336,6 +350,23 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
     figures["shutdown_clean"] = all(s["returncode"] == 0 and s["signal"] in (None, "SIGINT")
                                     for s in figures["shutdown"].values())
     return figures
+
+
+def _scene_of(message: str) -> dict:
+    """The scene ``/sim_camera/reset`` answered with (JSON: shoe, family, …); {} when the
+    answer is not that."""
+    with contextlib.suppress(ValueError):
+        scene = json.loads(message)
+        if isinstance(scene, dict):
+            return scene
+    return {}
+
+
+def _rate(successes: int, n: int) -> dict:
+    from ptpnet_core.evaluate import wilson_interval
+
+    return {"n": n, "successes": successes, "success_rate": successes / n,
+            "ci95": list(wilson_interval(successes, n))}
 
 
 def _number(text: str | None) -> float | None:
@@ -354,6 +385,9 @@ def print_figures(figures: dict) -> None:
           + (f" ({rate:.0%})" if rate is not None else ""))
     print("outcomes: " + (", ".join(f"{k} {v}" for k, v in figures["outcomes"].items())
                           or "none"))
+    if figures.get("per_family"):
+        print("by family: " + ", ".join(f"{name} {r['successes']}/{r['n']}"
+                                        for name, r in figures["per_family"].items()))
     rows = []
     for key, label in STAGES:
         s = figures["latency_ms"][key[:-3]]

@@ -225,8 +225,8 @@ class SimCameraNode(Node):
             response.success, response.message = False, f"no new scene: {exc}"
             return response
         response.success = True
-        response.message = json.dumps({k: info[k] for k in ("shoe", "seed", "scene_index",
-                                                            "T_W_shoe")})
+        response.message = json.dumps({k: info[k] for k in ("shoe", "family", "seed",
+                                                            "scene_index", "T_W_shoe")})
         return response
 
     def _depth_msg(self) -> Image:

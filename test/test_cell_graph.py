@@ -68,6 +68,17 @@ def test_one_pick_through_the_whole_cell(tmp_path, ros_domain_id, models):
     assert pick["outcome"] not in ("no_trajectory", "no_report", "no_streamer", "no_answer")
     assert figures["success_rate"] == (1.0 if pick["success"] else 0.0)
     assert sum(figures["outcomes"].values()) == 1
+    # The shoe is the scene's, whatever the pick's outcome; per shoe and family as eval's.
+    from ptpnet_core.catalog import resolve_shoe
+
+    family = resolve_shoe(pick["shoe"]).family
+    assert pick["family"] == family
+    for key, name in (("per_shoe", pick["shoe"]), ("per_family", family)):
+        assert list(figures[key]) == [name]
+        assert figures[key][name]["n"] == 1
+        assert figures[key][name]["successes"] == int(pick["success"])
+        low, high = figures[key][name]["ci95"]
+        assert 0.0 <= low <= figures[key][name]["success_rate"] <= high <= 1.0
     # The frame went through perception, the robot frame and the streamer's planning.
     for stage in ("image_to_trajectory", "trajectory_to_robot", "ik_timing", "total"):
         latency = figures["latency_ms"][stage]

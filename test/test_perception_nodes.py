@@ -963,7 +963,9 @@ def test_sim_camera_publishes_what_realsense_publishes_and_resets(rig_of):
     rig.spin_until(future.done, "the reset response")
     response = future.result()
     assert response.success, response.message
-    assert json.loads(response.message)["scene_index"] == 1
+    answered = json.loads(response.message)
+    assert answered["scene_index"] == 1
+    assert answered["family"] == resolve_shoe(answered["shoe"]).family
     rig.spin_until(lambda: json.loads(scenes[-1].data)["scene_index"] == 1, "the new scene")
     new = json.loads(scenes[-1].data)
     _, T_W_shoe_1 = draw_placement(np.random.default_rng([5, 1]), node.shoes, box_x, box_y)
