@@ -731,7 +731,9 @@ class RobotModel:
         on the joint-space line between the two points (checked at 1/4, 1/2, 3/4) stays within
         ``ik.densify_share · max_dev_m`` of the planned segment (so within ``max_dev_m``, with
         the rest left for the timing); otherwise the step is halved, and grows again after a
-        success.
+        success. A segment's first step is twice the last one accepted before it (Cartesian
+        size, at most the whole segment): most segments take two or more steps, and trying each
+        whole first cost a rejected solve on most of them (12–14 % of the solves).
 
         :raises GeometryError: naming the waypoint that is non-finite or not rigid.
         :raises UnreachableError: naming the waypoint, its position in base_link and why (out
@@ -758,11 +760,14 @@ class RobotModel:
         rows, poses, segment, waypoint_rows = [first.q], [W[0]], [0], [0]
         fractions = np.array([0.25, 0.5, 0.75])
         line_bound = self.ik.densify_share * max_dev_m
+        last_m = None  # Cartesian size of the last accepted step
         for i in range(len(W) - 1):
             A, B = W[i], W[i + 1]
             segment_pose = _SegmentInterpolator(A, B, self._pin)
             length = segment_pose.length_m
-            s, step = 0.0, 1.0
+            s = 0.0
+            # As after a success: twice the last accepted step (the first segment: whole).
+            step = 1.0 if last_m is None else min(1.0, 2.0 * last_m / max(length, 1e-12))
             while s < 1.0:
                 s_new = 1.0 if s + step >= 1.0 - 1e-9 else s + step
                 T_new = segment_pose(s_new) if s_new < 1.0 else B
@@ -793,6 +798,7 @@ class RobotModel:
                 rows.append(result.q)
                 poses.append(T_new)
                 segment.append(i)
+                last_m = (s_new - s) * length
                 s, step = s_new, min(2.0 * (s_new - s), 1.0)
             waypoint_rows.append(len(rows) - 1)
         positions = np.array(rows)
