@@ -642,7 +642,8 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
     return records
 
 
-def _rate(successes: int, n: int) -> dict:
+def rate_figures(successes: int, n: int) -> dict:
+    """``n``, ``successes``, ``success_rate`` and its Wilson 95 % interval ``ci95``."""
     lo, hi = wilson_interval(successes, n)
     return {"n": n, "successes": successes, "success_rate": successes / n, "ci95": [lo, hi]}
 
@@ -665,13 +666,13 @@ def summarise(records: list[dict]) -> dict:
         raise ConfigError("no trials to summarise")
     n = len(records)
     successes = sum(r["success"] for r in records)
-    figures = _rate(successes, n)
+    figures = rate_figures(successes, n)
     groups: dict[str, dict[str, list[dict]]] = {"per_shoe": {}, "per_family": {}}
     for r in records:
         groups["per_shoe"].setdefault(r["shoe"], []).append(r)
         groups["per_family"].setdefault(r["family"], []).append(r)
     for key, by_name in groups.items():
-        figures[key] = {name: _rate(sum(r["success"] for r in rs), len(rs))
+        figures[key] = {name: rate_figures(sum(r["success"] for r in rs), len(rs))
                         for name, rs in sorted(by_name.items())}
     for name, rs in groups["per_shoe"].items():
         figures["per_shoe"][name]["family"] = rs[0]["family"]
@@ -713,7 +714,7 @@ def summarise(records: list[dict]) -> dict:
     figures["expert"] = None
     if judged:
         figures["expert"] = {
-            **_rate(sum(r["expert_outcome"] == Outcome.PICKED.value for r in judged),
+            **rate_figures(sum(r["expert_outcome"] == Outcome.PICKED.value for r in judged),
                     len(judged)),
             "outcomes": {o.value: sum(r["expert_outcome"] == o.value for r in judged)
                          for o in Outcome}}

@@ -162,17 +162,23 @@ class Refinement:
         return float(np.linalg.norm(self.shifts_m, axis=1).max())
 
 
+def penetration_m(refinement: Refinement, config: RefineConfig) -> float:
+    """How far the hook's surface still reaches past a visible shoe point along the returned
+    approach, metres (negative: that much clear of it): the shortfall below r + clearance,
+    less the clearance."""
+    return refinement.intrusion_after_m - config.clearance_m
+
+
 def rejection(refinement: Refinement, config: RefineConfig) -> str:
     """Why the refined trajectory must not be executed, or "" when it may be: with
     ``config.reject``, its approach still passes more than ``reject_penetration_m`` inside a
-    visible shoe point (the shortfall below r + clearance, less the clearance, is how far the
-    hook's surface reaches past the point). The check a MoveIt user gets from the planning
+    visible shoe point (:func:`penetration_m`). The check a MoveIt user gets from the planning
     scene: a plan that collides with what the camera sees is not executed. Measured on
     held-out seeds 0 and 1 before it existed: all 13 of 200 trials that ended so penetrated
     the shoe, and 162 of the 187 that stayed within 2 mm of the clearance picked."""
     if not (config.enabled and config.reject):
         return ""
-    depth = refinement.intrusion_after_m - config.clearance_m
+    depth = penetration_m(refinement, config)
     if depth <= config.reject_penetration_m:
         return ""
     return (f"the approach still passes {depth * 1e3:.1f} mm inside the shoe surface the camera "

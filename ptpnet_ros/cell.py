@@ -337,12 +337,15 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
     for p in picks:
         outcomes[p["outcome"]] = outcomes.get(p["outcome"], 0) + 1
     figures["outcomes"] = outcomes
+    from ptpnet_core.evaluate import rate_figures
+
     for key, field_name in (("per_shoe", "shoe"), ("per_family", "family")):
         groups: dict[str, list[bool]] = {}
         for p in picks:
             if p.get(field_name):
                 groups.setdefault(p[field_name], []).append(p["success"])
-        figures[key] = {name: _rate(sum(runs), len(runs)) for name, runs in sorted(groups.items())}
+        figures[key] = {name: rate_figures(sum(runs), len(runs))
+                        for name, runs in sorted(groups.items())}
     figures["latency_ms"] = {key[:-3]: stats([p.get(key) for p in picks]) for key, _ in STAGES}
     deviations = [p.get("max_deviation_m") for p in picks]
     deviations = [d for d in deviations if d is not None and math.isfinite(d)]
@@ -360,13 +363,6 @@ def _scene_of(message: str) -> dict:
         if isinstance(scene, dict):
             return scene
     return {}
-
-
-def _rate(successes: int, n: int) -> dict:
-    from ptpnet_core.evaluate import wilson_interval
-
-    return {"n": n, "successes": successes, "success_rate": successes / n,
-            "ci95": list(wilson_interval(successes, n))}
 
 
 def _number(text: str | None) -> float | None:

@@ -46,7 +46,7 @@ from ptpnet_core.errors import ConfigError, PtpnetError
 from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import TrajectoryPredictor
-from ptpnet_core.refine import RefineConfig, refine_trajectory, rejection
+from ptpnet_core.refine import RefineConfig, penetration_m, refine_trajectory, rejection
 from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
@@ -294,7 +294,7 @@ class InferenceNode(Node):
         if unsafe:
             self.log.report("rejected", f"no trajectory for the frame of {ms.stamp_key(stamp)}: "
                                         f"{unsafe}", level="warning")
-            penetration_mm = (refinement.intrusion_after_m - self.config.refine.clearance_m) * 1e3
+            penetration_mm = penetration_m(refinement, self.config.refine) * 1e3
             self.pub_rejected.publish(ms.make_status(
                 NODE_NAME, ms.WARN, unsafe, {"stamp": ms.stamp_key(stamp),
                                              "penetration_mm": penetration_mm,
