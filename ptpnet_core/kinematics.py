@@ -23,6 +23,7 @@ from typing import ClassVar
 import numpy as np
 import yaml
 
+from ptpnet_core import chain_kernels
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
 from ptpnet_core.paths import config_dir
 from ptpnet_core.se3 import is_rotation, make_transform, quaternion_to_matrix
@@ -37,6 +38,7 @@ TOOL_FRAME = "hook_E"
 _EYE3 = np.eye(3)
 _EYE6 = np.eye(6)
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_NO_ROWS = np.empty((0, 3))
 
 
 class UnreachableError(PtpnetError):
@@ -276,12 +278,9 @@ def _validate_pose(T: np.ndarray, what: str) -> np.ndarray:
 def _distance_to_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(K, P) distances of points p (K, P, 3) to the segments [a, b] (P, 3) (a point where
     a = b): each point column to its own segment."""
-    d = b - a                                                   # (P, 3)
-    dd = (d * d).sum(axis=1)
-    rel = p - a                                                 # (K, P, 3)
-    s = np.divide((rel * d).sum(axis=2), dd, out=np.zeros(p.shape[:2]), where=dd > 0)
-    np.clip(s, 0.0, 1.0, out=s)
-    return np.sqrt(((rel - s[..., None] * d) ** 2).sum(axis=2))
+    return chain_kernels.segment_distances(np.ascontiguousarray(p, dtype=np.float64),
+                                           np.ascontiguousarray(a, dtype=np.float64),
+                                           np.ascontiguousarray(b, dtype=np.float64))
 
 
 class _SegmentInterpolator:
@@ -307,24 +306,23 @@ class _SegmentInterpolator:
 
 
 class _ChainFK:
-    """Forward kinematics of one frame for many joint rows at once, in numpy: the product of
-    each joint's fixed placement and its rotation about its axis, along the chain from the
-    root to the frame's joint. Only for chains of 1-DoF revolute joints about a placement
-    axis (pinocchio's ``JointModelRX``/``RY``/``RZ``, which a UR's URDF gives);
-    :meth:`build` returns None for any other model, which then keeps pinocchio's per-row loop.
-    It agrees with pinocchio to rounding (tested), at a fraction of the per-row cost, which
-    the trajectory checks pay for every setpoint."""
+    """Forward kinematics and IK of one frame by the compiled kernels of
+    :mod:`ptpnet_core.chain_kernels`: the product of each joint's fixed placement and its
+    rotation about its axis, along the chain from the root to the frame's joint. Only for
+    chains of 1-DoF revolute joints about a placement axis (pinocchio's ``JointModelRX``/``RY``/
+    ``RZ``, which a UR's URDF gives); :meth:`build` returns None for any other model, which then
+    keeps pinocchio. It agrees with pinocchio to rounding (tested); the trajectory IK and checks
+    call it for every path point and setpoint, where pinocchio's per-call overhead dominated."""
 
     _AXES: ClassVar[dict[str, int]] = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
-    #: Fewer rows than this are faster through pinocchio's loop (numpy's per-call overhead).
-    MIN_ROWS = 32
 
     def __init__(self, placements: np.ndarray, axes: list[int], q_index: list[int],
                  T_root_frame_tail: np.ndarray) -> None:
-        self._placements = placements            # (J, 4, 4) parent joint ← this joint, at q = 0
-        self._axes = axes
-        self._q_index = q_index
-        self._tail = T_root_frame_tail           # (4, 4): the frame in its joint
+        # (J, 4, 4) parent joint ← this joint at q = 0; the axes; the joints' q entries.
+        self.placements = np.ascontiguousarray(placements, dtype=np.float64)
+        self.axes = np.asarray(axes, dtype=np.int64)
+        self.q_index = np.asarray(q_index, dtype=np.int64)
+        self.tail = np.ascontiguousarray(T_root_frame_tail, dtype=np.float64)  # frame in joint
 
     @classmethod
     def build(cls, model, frame_id: int) -> _ChainFK | None:
@@ -342,25 +340,36 @@ class _ChainFK:
         return cls(placements, axes, [model.joints[j].idx_q for j in chain],
                    np.array(model.frames[frame_id].placement.homogeneous))
 
-    def __call__(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Root ← frame for joint rows Q (K, nq): rotations (K, 3, 3) and translations (K, 3).
-        Rotations are stacked (3K, 3) so that each fixed placement is one plain matrix
-        product."""
-        K = len(Q)
-        R = np.broadcast_to(np.eye(3), (K, 3, 3)).reshape(3 * K, 3).copy()
-        t = np.zeros((K, 3))
-        for placement, axis, index in zip(self._placements, self._axes, self._q_index,
-                                          strict=True):
-            t += (R @ placement[:3, 3]).reshape(K, 3)
-            R = R @ placement[:3, :3]
-            c, s = np.cos(Q[:, index]).repeat(3)[:, None], np.sin(Q[:, index]).repeat(3)[:, None]
-            # Right-multiplying by the rotation about one axis mixes the other two columns.
-            i, j = [(1, 2), (2, 0), (0, 1)][axis]
-            Ci, Cj = R[:, i:i + 1].copy(), R[:, j:j + 1].copy()
-            R[:, i:i + 1] = Ci * c + Cj * s
-            R[:, j:j + 1] = Cj * c - Ci * s
-        t += (R @ self._tail[:3, 3]).reshape(K, 3)
-        return (R @ self._tail[:3, :3]).reshape(K, 3, 3), t
+    def points(self, Q: np.ndarray, T_out_root: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(K, P, 3) ``points`` (P, 3) of the frame, in the frame ``T_out_root`` maps the root
+        into, for joint rows Q (K, nq)."""
+        return chain_kernels.chain_points(self.placements, self.axes, self.q_index, self.tail,
+                                          np.ascontiguousarray(Q, dtype=np.float64),
+                                          np.ascontiguousarray(T_out_root[:3, :3]),
+                                          np.ascontiguousarray(T_out_root[:3, 3]),
+                                          np.ascontiguousarray(points, dtype=np.float64))
+
+    def pose(self, q: np.ndarray) -> np.ndarray:
+        """Root ← frame (4, 4) at joints q."""
+        T = np.eye(4)
+        R, t = np.empty((3, 3)), np.empty(3)
+        chain_kernels.chain_pose(self.placements, self.axes, self.q_index, self.tail,
+                                 np.ascontiguousarray(q, dtype=np.float64), R, t,
+                                 _NO_ROWS, _NO_ROWS)
+        T[:3, :3], T[:3, 3] = R, t
+        return T
+
+    def solve(self, T_root_goal: np.ndarray, q_seed: np.ndarray, lower: np.ndarray,
+              upper: np.ndarray, iterations: int, stop_position_m: float,
+              stop_rotation_rad: float) -> tuple[np.ndarray, int, float, float]:
+        """:func:`ptpnet_core.chain_kernels.solve_ik`: (q, iterations, position error m,
+        rotation error rad)."""
+        q, it, position_error, rotation_error = chain_kernels.solve_ik(
+            self.placements, self.axes, self.q_index, self.tail,
+            np.ascontiguousarray(T_root_goal[:3, :3]), np.ascontiguousarray(T_root_goal[:3, 3]),
+            np.ascontiguousarray(q_seed, dtype=np.float64), lower, upper, int(iterations),
+            float(stop_position_m), float(stop_rotation_rad))
+        return q, int(it), float(position_error), float(rotation_error)
 
 
 class RobotModel:
@@ -415,7 +424,7 @@ class RobotModel:
                 or not np.isfinite(points).all():
             raise ConfigError(f"tool_points_E must be (P, 3) finite points, got shape "
                               f"{points.shape}")
-        self.tool_points_E = points
+        self.tool_points_E = np.ascontiguousarray(points)
 
         flange = model.frames[model.getFrameId(flange_frame)]
         self.tool_frame_id = model.addFrame(pin.Frame(
@@ -450,6 +459,8 @@ class RobotModel:
                               f"not carried by joint {carrier}")
         self._T_world_base = self.data.oMf[base_id].copy()
         self._T_base_world = self._T_world_base.inverse()
+        self._T_base_world_h = np.array(self._T_base_world.homogeneous)
+        self._T_world_base_h = np.array(self._T_world_base.homogeneous)
         # A bound on the flange's distance from the first joint (triangle inequality over the
         # chain's offsets) tells a pose that is certainly out of reach without iterating.
         self._reach_centre = np.array(self.data.oMi[1].translation)
@@ -592,22 +603,18 @@ class RobotModel:
 
     def fk_tool_points(self, Q: np.ndarray) -> np.ndarray:
         """(K, P, 3) positions in base_link of the ``tool_points_E`` for joint rows Q (K, 6)
-        (the hot path of the trajectory checks: all rows at once by :class:`_ChainFK` where
+        (the hot path of the trajectory checks: by :class:`_ChainFK`'s compiled kernel where
         the chain allows it, else pinocchio updating only E's placement per row)."""
         Q = self._joint_rows(Q)
-        if self._chain_fk is not None and len(Q) >= _ChainFK.MIN_ROWS:
-            R_root, t_root = self._chain_fk(Q)
-            base = self._T_base_world
-            R = base.rotation @ R_root
-            t = t_root @ base.rotation.T + base.translation
-        else:
-            pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
-            R = np.empty((len(Q), 3, 3))
-            t = np.empty((len(Q), 3))
-            for k, q in enumerate(Q):
-                pin.forwardKinematics(model, data, q)
-                M = self._T_base_world * pin.updateFramePlacement(model, data, fid)
-                R[k], t[k] = M.rotation, M.translation
+        if self._chain_fk is not None:
+            return self._chain_fk.points(Q, self._T_base_world_h, self.tool_points_E)
+        pin, model, data, fid = self._pin, self.model, self.data, self.tool_frame_id
+        R = np.empty((len(Q), 3, 3))
+        t = np.empty((len(Q), 3))
+        for k, q in enumerate(Q):
+            pin.forwardKinematics(model, data, q)
+            M = self._T_base_world * pin.updateFramePlacement(model, data, fid)
+            R[k], t[k] = M.rotation, M.translation
         return np.einsum("kij,pj->kpi", R, self.tool_points_E) + t[:, None]
 
     def fk_flange(self, q: np.ndarray) -> np.ndarray:
@@ -636,15 +643,47 @@ class RobotModel:
                               else max_iterations)
 
     def _solve_ik(self, T: np.ndarray, q_seed: np.ndarray, iterations: int) -> IKResult:
-        """:meth:`solve_ik` on a validated rigid ``T`` and finite seed."""
-        pin = self._pin
-        q = np.clip(q_seed, self.limits.lower, self.limits.upper)
-        target = self._T_world_base * pin.SE3(T)
+        """:meth:`solve_ik` on a validated rigid ``T`` and finite seed: by the compiled kernel
+        (:func:`ptpnet_core.chain_kernels.solve_ik`) on a revolute chain, else by
+        :meth:`_solve_ik_pinocchio`, the same damped iteration on pinocchio's SE(3) log."""
+        lower, upper = self.limits.lower, self.limits.upper
+        q = np.clip(q_seed, lower, upper)
+        target = self._T_world_base_h @ T
         reach = self._out_of_reach(target)
         if reach:
             return self._result(IKStatus.OUT_OF_REACH, q, T, 0, reach)
         tol_p = self.ik.position_tolerance_m
         tol_r = math.radians(self.ik.rotation_tolerance_deg)
+        # Iterate well past the success tolerance: the last steps are nearly free (quadratic
+        # convergence) and leave margin for the path checks downstream.
+        if self._chain_fk is not None:
+            q, it, position_error, rotation_error = self._chain_fk.solve(
+                target, q, lower, upper, iterations, tol_p * 0.02, tol_r * 0.02)
+            q.setflags(write=False)
+            result = IKResult(IKStatus.SUCCESS, q, position_error, rotation_error, it, "")
+        else:
+            q, it = self._solve_ik_pinocchio(target, q, iterations, tol_p, tol_r)
+            result = self._result(IKStatus.SUCCESS, q, T, it, "")
+        if result.position_error_m <= tol_p and result.rotation_error_rad <= tol_r:
+            return result
+        q = result.q
+        at_limit = [self.joint_names[j] for j in range(len(q))
+                    if q[j] <= lower[j] + 1e-9 or q[j] >= upper[j] - 1e-9]
+        residual = (f"residual {result.position_error_m * 1000:.2f} mm and "
+                    f"{math.degrees(result.rotation_error_rad):.2f} deg after {it} iterations")
+        if at_limit:
+            status, why = (IKStatus.JOINT_LIMIT,
+                           f"joint(s) {', '.join(at_limit)} at their limit, {residual}")
+        else:
+            status, why = IKStatus.NO_CONVERGENCE, f"no convergence, {residual}"
+        return IKResult(status, q, result.position_error_m, result.rotation_error_rad, it, why)
+
+    def _solve_ik_pinocchio(self, target_h: np.ndarray, q: np.ndarray, iterations: int,
+                            tol_p: float, tol_r: float) -> tuple[np.ndarray, int]:
+        """Levenberg–Marquardt on the SE(3) log error with pinocchio's local frame Jacobian
+        (for chains the kernel does not cover): (q, iterations)."""
+        pin = self._pin
+        target = pin.SE3(target_h)
         model, data, fid = self.model, self.data, self.tool_frame_id
         lower, upper = self.limits.lower, self.limits.upper
 
@@ -660,8 +699,6 @@ class RobotModel:
         mu = 1.0
         it = 0
         while it < iterations:
-            # Iterate well past the success tolerance: the last steps are nearly free
-            # (quadratic convergence) and leave margin for the path checks downstream.
             if np.linalg.norm(e[:3]) <= tol_p * 0.02 and np.linalg.norm(e[3:]) <= tol_r * 0.02:
                 break
             it += 1
@@ -684,22 +721,12 @@ class RobotModel:
                 break
             q, e, dM, cost = q_new, e_new, dM_new, cost_new
             mu = max(mu * 0.5, 1e-3)
-        result = self._result(IKStatus.SUCCESS, q, T, it, "")
-        if result.position_error_m <= tol_p and result.rotation_error_rad <= tol_r:
-            return result
-        at_limit = [self.joint_names[j] for j in range(len(q))
-                    if q[j] <= lower[j] + 1e-9 or q[j] >= upper[j] - 1e-9]
-        residual = (f"residual {result.position_error_m * 1000:.2f} mm and "
-                    f"{math.degrees(result.rotation_error_rad):.2f} deg after {it} iterations")
-        if at_limit:
-            return self._result(IKStatus.JOINT_LIMIT, q, T, it,
-                                f"joint(s) {', '.join(at_limit)} at their limit, {residual}")
-        return self._result(IKStatus.NO_CONVERGENCE, q, T, it, f"no convergence, {residual}")
+        return q, it
 
-    def _out_of_reach(self, target_world) -> str:
-        """Why the pose ``target_world`` of E (pinocchio SE3 in the model's root frame) is
-        certainly out of reach, or "" when it may be reachable."""
-        flange = (target_world * self._pin.SE3(self._T_E_flange)).translation
+    def _out_of_reach(self, target_world: np.ndarray) -> str:
+        """Why the pose ``target_world`` (4, 4) of E in the model's root frame is certainly out
+        of reach, or "" when it may be reachable."""
+        flange = target_world[:3, :3] @ self._T_E_flange[:3, 3] + target_world[:3, 3]
         distance = float(np.linalg.norm(flange - self._reach_centre))
         if distance <= self.reach_m:
             return ""
@@ -750,7 +777,7 @@ class RobotModel:
                                 f"{max_dev_m!r}")
         q_start = self._check_q(q_start, "q_start")
         for i, T in enumerate(W):
-            reach = self._out_of_reach(self._T_world_base * self._pin.SE3(T))
+            reach = self._out_of_reach(self._T_world_base_h @ T)
             if reach:
                 raise self._unreachable(W, i, reach)
 
@@ -783,8 +810,8 @@ class RobotModel:
                         why = (f"joint {self.joint_names[j]} jumps {jump[j]:.2f} rad between "
                                f"consecutive path points (an IK branch flip or a singularity)")
                     else:
-                        Q = q_prev + fractions[:, None] * (result.q - q_prev)
-                        dev = self._line_deviation(Q, T_prev, T_new)
+                        dev = self._step_deviation(q_prev, result.q, fractions, T_prev,
+                                                   T_new)
                         if dev > line_bound:
                             why = (f"the joint motion leaves the planned path by "
                                    f"{dev * 1000:.1f} mm (limit {line_bound * 1000:.1f} mm)")
@@ -819,6 +846,20 @@ class RobotModel:
         a = pts @ T_a[:3, :3].T + T_a[:3, 3]
         b = pts @ T_b[:3, :3].T + T_b[:3, 3]
         return float(_distance_to_segments(p, a, b).max())
+
+    def _step_deviation(self, q_a: np.ndarray, q_b: np.ndarray, fractions: np.ndarray,
+                        T_a: np.ndarray, T_b: np.ndarray) -> float:
+        """:meth:`_line_deviation` at the rows q_a + f·(q_b − q_a), f in ``fractions``: in one
+        compiled call on a revolute chain (the trajectory IK checks every step so)."""
+        chain = self._chain_fk
+        if chain is None:
+            return self._line_deviation(q_a + fractions[:, None] * (q_b - q_a), T_a, T_b)
+        base = self._T_base_world_h
+        return float(chain_kernels.line_deviation(
+            chain.placements, chain.axes, chain.q_index, chain.tail,
+            np.ascontiguousarray(base[:3, :3]), np.ascontiguousarray(base[:3, 3]),
+            self.tool_points_E, np.ascontiguousarray(q_a), np.ascontiguousarray(q_b),
+            fractions, np.ascontiguousarray(T_a), np.ascontiguousarray(T_b)))
 
     def _solve_first(self, T: np.ndarray, q_start: np.ndarray) -> IKResult:
         """IK of the first waypoint from the start state, then, if that fails short of being out

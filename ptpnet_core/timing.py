@@ -18,12 +18,14 @@ Units: radians, rad/s, rad/s², rad/s³, seconds; positions (K, 6) in the robot'
 
 from __future__ import annotations
 
-import itertools
 import math
+import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
+from ptpnet_core import chain_kernels
 from ptpnet_core.errors import PtpnetError
 from ptpnet_core.kinematics import JointLimits, JointPath
 
@@ -109,6 +111,7 @@ def _evaluate(starts: np.ndarray, segments: tuple, t: float
     return np.array(p), np.array(v), np.array(a)
 
 
+@numba.njit(cache=True, nogil=True)
 def _speed_change_distance(v0: float, v1: float, accel: float, jerk: float) -> float:
     """Shortest distance over which a jerk-limited motion changes speed from ``v0`` to ``v1``
     (both >= 0) starting and ending at zero acceleration: the symmetric profile covers the
@@ -119,6 +122,7 @@ def _speed_change_distance(v0: float, v1: float, accel: float, jerk: float) -> f
     return 0.5 * (v0 + v1) * duration
 
 
+@numba.njit(cache=True, nogil=True)
 def _reachable_speed(v0: float, cap: float, length: float, accel: float, jerk: float) -> float:
     """Largest speed <= ``cap`` reachable from ``v0`` within ``length``, in closed form: with
     dv = v1 - v0, :func:`_speed_change_distance` is (2·v0 + dv)·sqrt(dv/j) below dv = a²/j (a
@@ -185,61 +189,83 @@ def pass_through_velocities(points: np.ndarray, limits: JointLimits,
     tangent = np.zeros_like(points)
     cap = np.zeros(M)
     corner_cap = np.zeros(M)
-    cos_max = math.cos(math.radians(corner_angle_deg))
-    Dn = D / vmax
-    norm_n = np.linalg.norm(Dn, axis=1)
-    for i in range(1, M - 1):
-        if not (moving[i - 1] and moving[i]):
-            continue
-        cos = float(Dn[i - 1] @ Dn[i]) / (norm_n[i - 1] * norm_n[i])
-        corner = min(max((cos - cos_max) / (1.0 - cos_max), 0.0), 1.0)
-        chord = points[i + 1] - points[i - 1]
-        chord_norm = float(np.linalg.norm(chord))
-        if corner == 0.0 or chord_norm == 0.0:
-            continue
-        tangent[i] = chord / chord_norm
-        corner_cap[i] = corner
-        cap[i] = corner / float(np.abs(tangent[i] / vmax).max())
+    _corner_caps(points, D, moving, vmax, math.cos(math.radians(corner_angle_deg)), tangent,
+                 cap, corner_cap)
     if max_speed is not None:
         cap = np.minimum(cap, max_speed)
         # Beside a point the caps stop, the velocity follows the segment from it: a segment
         # from rest to a velocity along its own direction phase-synchronises, i.e. runs on its
         # straight joint-space line. (Beside the ends and sharp corners the tangent stays: on
         # the benchmark trajectories, the segment's direction there gave slower motions.)
-        stopped = max_speed == 0.0
-        for i in range(1, M - 1):
-            if cap[i] == 0.0 or stopped[i - 1] == stopped[i + 1]:
-                continue
-            direction = unit[i - 1] if stopped[i - 1] else unit[i]
-            tangent[i] = direction
-            cap[i] = min(corner_cap[i] / float(np.abs(direction / vmax).max()), max_speed[i])
+        _follow_stopped(unit, vmax, np.asarray(max_speed, dtype=np.float64), corner_cap,
+                        tangent, cap)
     speed = cap.copy()
-    for i in range(M - 1):
-        if moving[i]:
-            speed[i + 1] = _reachable_speed(speed[i], speed[i + 1], length[i], seg_accel[i],
-                                            seg_jerk[i])
-    for i in range(M - 2, -1, -1):
-        if moving[i]:
-            speed[i] = _reachable_speed(speed[i + 1], speed[i], length[i], seg_accel[i],
-                                        seg_jerk[i])
+    _plan_speeds(speed, length, moving, seg_accel, seg_jerk)
     V[1:-1] = speed[1:-1, None] * tangent[1:-1]
     # The path-speed plan treats each segment as straight along its own direction, while the
     # velocities follow the tangents at the points; make every joint's own speed change fit in
     # its own travel too, or ruckig detours (overshoots and comes back) to meet it.
-    fraction_accel, fraction_jerk = limit_fraction * amax, limit_fraction * jmax
-    for _ in range(4):
-        changed = False
-        for k in range(M - 1):
-            scale = _feasible_scale(V[k], V[k + 1], D[k], fraction_accel, fraction_jerk)
-            if scale < 1.0:
-                V[k] *= scale
-                V[k + 1] *= scale
-                changed = True
-        if not changed:
-            break
+    _fit_joint_changes(V, D, limit_fraction * amax, limit_fraction * jmax, 4)
     return V
 
 
+@numba.njit(cache=True, nogil=True)
+def _corner_caps(points: np.ndarray, D: np.ndarray, moving: np.ndarray, vmax: np.ndarray,
+                 cos_max: float, tangent: np.ndarray, cap: np.ndarray,
+                 corner_cap: np.ndarray) -> None:
+    """For each inner point of :func:`pass_through_velocities`: the central-difference unit
+    tangent, the corner factor (1 straight, 0 at the corner angle, between the directions
+    scaled by the velocity limits) and the path speed that keeps every joint within its
+    limit, into ``tangent`` (M, 6), ``corner_cap`` and ``cap`` (M,)."""
+    M, dof = points.shape
+    norm_n = np.zeros(M - 1)
+    for k in range(M - 1):
+        v = 0.0
+        for j in range(dof):
+            v += (D[k, j] / vmax[j]) ** 2
+        norm_n[k] = math.sqrt(v)
+    for i in range(1, M - 1):
+        if not (moving[i - 1] and moving[i]):
+            continue
+        dot = 0.0
+        for j in range(dof):
+            dot += (D[i - 1, j] / vmax[j]) * (D[i, j] / vmax[j])
+        cos = dot / (norm_n[i - 1] * norm_n[i])
+        corner = min(max((cos - cos_max) / (1.0 - cos_max), 0.0), 1.0)
+        chord_norm = 0.0
+        for j in range(dof):
+            chord_norm += (points[i + 1, j] - points[i - 1, j]) ** 2
+        chord_norm = math.sqrt(chord_norm)
+        if corner == 0.0 or chord_norm == 0.0:
+            continue
+        worst = 0.0
+        for j in range(dof):
+            tangent[i, j] = (points[i + 1, j] - points[i - 1, j]) / chord_norm
+            worst = max(worst, abs(tangent[i, j] / vmax[j]))
+        corner_cap[i] = corner
+        cap[i] = corner / worst
+
+
+@numba.njit(cache=True, nogil=True)
+def _follow_stopped(unit: np.ndarray, vmax: np.ndarray, max_speed: np.ndarray,
+                    corner_cap: np.ndarray, tangent: np.ndarray, cap: np.ndarray) -> None:
+    """Beside a point ``max_speed`` stops (and not between two such), the tangent becomes the
+    direction of the segment from the stopped point, its speed capped as the corner's and
+    ``max_speed``'s; in place."""
+    M, dof = tangent.shape
+    for i in range(1, M - 1):
+        before, after = max_speed[i - 1] == 0.0, max_speed[i + 1] == 0.0
+        if cap[i] == 0.0 or before == after:
+            continue
+        k = i - 1 if before else i
+        worst = 0.0
+        for j in range(dof):
+            tangent[i, j] = unit[k, j]
+            worst = max(worst, abs(unit[k, j] / vmax[j]))
+        cap[i] = min(corner_cap[i] / worst, max_speed[i])
+
+
+@numba.njit(cache=True, nogil=True)
 def _largest_scale(speed_sum: float, speed_change: float, length: float, accel: float,
                    jerk: float) -> float:
     """The largest s >= 0 with :func:`_speed_change_distance` of a speed change scaled by s
@@ -259,26 +285,66 @@ def _largest_scale(speed_sum: float, speed_change: float, length: float, accel: 
     return 2.0 * L / (qb + math.sqrt(qb * qb + 4.0 * qa * L))
 
 
+@numba.njit(cache=True, nogil=True)
 def _feasible_scale(v0: np.ndarray, v1: np.ndarray, d: np.ndarray, accel: np.ndarray,
                     jerk: np.ndarray) -> float:
     """Largest s in [0, 1] such that with boundary velocities s·v0, s·v1 every joint can make
     its speed change within its travel ``d`` without reversing, and a joint whose boundary
     velocity points against its travel stops within ``OVERSHOOT_RAD``. In closed form
     (:func:`_largest_scale`), less a relative 1e-9 so that the bound holds after rounding;
-    on Python floats, as numpy's per-call overhead on six joints is most of the cost of
-    timing a trajectory, where this runs for every segment."""
+    compiled, as it runs for every segment of every timing."""
     scale = 1.0
-    for u0, u1, dk, a, j in zip(v0.tolist(), v1.tolist(), d.tolist(), accel.tolist(),
-                                jerk.tolist(), strict=True):
+    for k in range(len(d)):
+        u0, u1, dk, a, j = v0[k], v1[k], d[k], accel[k], jerk[k]
         # Each boundary speed either goes along the travel or against it (and must stop).
-        along_start, against_start = (abs(u0), 0.0) if u0 * dk >= 0.0 else (0.0, abs(u0))
-        along_end, against_end = (abs(u1), 0.0) if u1 * dk >= 0.0 else (0.0, abs(u1))
+        if u0 * dk >= 0.0:
+            along_start, against_start = abs(u0), 0.0
+        else:
+            along_start, against_start = 0.0, abs(u0)
+        if u1 * dk >= 0.0:
+            along_end, against_end = abs(u1), 0.0
+        else:
+            along_end, against_end = 0.0, abs(u1)
         scale = min(scale,
                     _largest_scale(along_start + along_end, abs(along_end - along_start),
                                    abs(dk) + 1e-12, a, j),
                     _largest_scale(against_start, against_start, OVERSHOOT_RAD, a, j),
                     _largest_scale(against_end, against_end, OVERSHOOT_RAD, a, j))
     return 1.0 if scale >= 1.0 else scale * (1.0 - 1e-9)
+
+
+@numba.njit(cache=True, nogil=True)
+def _plan_speeds(speed: np.ndarray, length: np.ndarray, moving: np.ndarray,
+                 seg_accel: np.ndarray, seg_jerk: np.ndarray) -> None:
+    """The forward and backward passes of :func:`pass_through_velocities` on the path speeds
+    (M,) in place: each speed reachable from, and brakeable to, its neighbours'."""
+    M = len(speed)
+    for i in range(M - 1):
+        if moving[i]:
+            speed[i + 1] = _reachable_speed(speed[i], speed[i + 1], length[i], seg_accel[i],
+                                            seg_jerk[i])
+    for i in range(M - 2, -1, -1):
+        if moving[i]:
+            speed[i] = _reachable_speed(speed[i + 1], speed[i], length[i], seg_accel[i],
+                                        seg_jerk[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit_joint_changes(V: np.ndarray, D: np.ndarray, accel: np.ndarray, jerk: np.ndarray,
+                       rounds: int) -> None:
+    """Scale the velocities V (M, 6) of each segment's two ends in place by
+    :func:`_feasible_scale` of the segment's travel D (M-1, 6), for up to ``rounds`` passes
+    (a scaled point changes its other segment too)."""
+    for _ in range(rounds):
+        changed = False
+        for k in range(len(D)):
+            scale = _feasible_scale(V[k], V[k + 1], D[k], accel, jerk)
+            if scale < 1.0:
+                V[k] *= scale
+                V[k + 1] *= scale
+                changed = True
+        if not changed:
+            break
 
 
 class _SegmentPlanner:
@@ -317,7 +383,73 @@ class _SegmentPlanner:
         return trajectory
 
 
-def _sample(segments: list, rate_hz: float):
+def _phases(trajectory, dof: int) -> np.ndarray | None:
+    """A ruckig segment's per-joint jerk profiles as (dof, 10, 5) rows of (duration, jerk, and
+    the acceleration, velocity and position at the phase's start): the two brake phases, the
+    seven of the profile, and the state after its end (held at zero jerk, as ruckig does).
+    None for a profile with a post-profile acceleration phase (``accel``, which these
+    boundary states never need), which is then sampled by ruckig itself."""
+    rows = np.zeros((dof, 10, 5))
+    for d, profile in enumerate(trajectory.profiles[0]):
+        if profile.accel.duration > 0.0:
+            return None
+        brake = profile.brake
+        if brake.duration > 0.0:
+            rows[d, :2] = np.array([brake.t, brake.j, brake.a, brake.v, brake.p]).T
+        rows[d, 2:9, 0], rows[d, 2:9, 1] = profile.t, profile.j
+        rows[d, 2:, 2], rows[d, 2:, 3], rows[d, 2:, 4] = profile.a, profile.v, profile.p
+    rows[:, 9, 0] = np.inf
+    return rows
+
+
+@numba.njit(cache=True, nogil=True)
+def _integrate_phases(phases: np.ndarray, seg_of: np.ndarray, local: np.ndarray,
+                      P: np.ndarray, V: np.ndarray, A: np.ndarray) -> None:
+    """States at the local times ``local`` (K,) of the segments ``seg_of`` (K,), from their
+    :func:`_phases` rows (S, dof, 10, 5), into P, V, A (K, dof): ruckig's ``at_time`` (the
+    phase by the cumulative durations, then the cubic from its start state)."""
+    for k in range(len(seg_of)):
+        s, t = seg_of[k], local[k]
+        for d in range(phases.shape[1]):
+            ph = phases[s, d]
+            brake = ph[0, 0] + ph[1, 0]
+            if t < brake:
+                i = 0 if t < ph[0, 0] else 1
+                dt = t if i == 0 else t - ph[0, 0]
+            else:
+                dt = t - brake if brake > 0.0 else t
+                i, start = 2, 0.0
+                while i < 9:
+                    end = start + ph[i, 0]
+                    if dt < end:
+                        break
+                    start = end
+                    i += 1
+                dt -= start
+            j, a0, v0, p0 = ph[i, 1], ph[i, 2], ph[i, 3], ph[i, 4]
+            P[k, d] = p0 + dt * (v0 + dt * (a0 / 2.0 + dt * j / 6.0))
+            V[k, d] = v0 + dt * (a0 + dt * j / 2.0)
+            A[k, d] = a0 + dt * j
+
+
+def _states(segments: list, phases: list, seg_of: np.ndarray, local: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(P, V, A), each (K, dof), of the segments ``seg_of`` at their local times ``local``:
+    from the extracted :func:`_phases` (compiled), or by ruckig where a segment has none."""
+    dof = segments[0].degrees_of_freedom
+    K = len(seg_of)
+    P, V, A = np.empty((K, dof)), np.empty((K, dof)), np.empty((K, dof))
+    missing = [k for k, rows in enumerate(phases) if rows is None]
+    stacked = np.stack([np.zeros((dof, 10, 5)) if rows is None else rows for rows in phases])
+    _integrate_phases(stacked, seg_of, local, P, V, A)
+    if missing:
+        for row in np.flatnonzero(np.isin(seg_of, missing)).tolist():
+            p, v, a = segments[seg_of[row]].at_time(float(local[row]))
+            P[row], V[row], A[row] = p, v, a
+    return P, V, A
+
+
+def _sample(segments: list, rate_hz: float, phases: list):
     durations = np.array([s.duration for s in segments])
     starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
     total = float(durations.sum())
@@ -327,14 +459,7 @@ def _sample(segments: list, rate_hz: float):
     times = np.arange(count) / rate_hz
     seg_of = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(segments) - 1)
     local = np.minimum(times - starts[seg_of], durations[seg_of])
-    states = [segments[s].at_time(t) for s, t in zip(seg_of.tolist(), local.tolist(),
-                                                     strict=True)]
-    # (position, velocity, acceleration) lists per sample, flattened in one pass: building
-    # the arrays from nested lists cost more than sampling them.
-    dof = len(states[0][0])
-    flat = np.fromiter(itertools.chain.from_iterable(itertools.chain.from_iterable(states)),
-                       dtype=np.float64, count=len(states) * 3 * dof).reshape(len(states), 3, dof)
-    P, V, A = (np.ascontiguousarray(flat[:, i]) for i in range(3))
+    P, V, A = _states(segments, phases, seg_of, local)
     return times, P, V, A, starts, total, seg_of
 
 
@@ -407,25 +532,11 @@ def _polyline_distances(p: np.ndarray, path_segment: np.ndarray, vertices: np.nd
     """(K,) the largest over tool points of the distance of each point p (K, P, 3) to the
     chords of its polyline (``vertices`` (M, P, 3)) near its row's planned segment (that one
     and its two neighbours; a chord belongs to its end vertex's segment)."""
-    if len(vertices) == 1:
-        return np.linalg.norm(p - vertices[0][None], axis=2).max(axis=1)
-    a_all, d_all = vertices[:-1], vertices[1:] - vertices[:-1]             # (M-1, P, 3)
-    label = vertex_label[1:]
-    out = np.empty(len(p))
-    for segment in np.unique(path_segment).tolist():
-        rows = np.flatnonzero(path_segment == segment)
-        chords = np.flatnonzero(np.abs(label - segment) <= 1)
-        a, d = a_all[chords], d_all[chords]                                # (C, P, 3)
-        dd = (d * d).sum(axis=2)
-        inv_dd = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0)
-        q = p[rows]
-        # Per coordinate, so that every temporary is (R, C, P) rather than (R, C, P, 3).
-        rel = [q[:, None, :, i] - a[None, :, :, i] for i in range(3)]
-        s = sum(rel[i] * d[None, :, :, i] for i in range(3)) * inv_dd
-        np.clip(s, 0.0, 1.0, out=s)
-        dist2 = sum((rel[i] - s * d[None, :, :, i]) ** 2 for i in range(3))  # (R, C, P)
-        out[rows] = np.sqrt(dist2.min(axis=1).max(axis=1))
-    return out
+    return chain_kernels.polyline_distances(
+        np.ascontiguousarray(p, dtype=np.float64),
+        np.ascontiguousarray(path_segment, dtype=np.int64),
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(vertex_label, dtype=np.int64))
 
 
 def _path_deviation(joint_path: JointPath, positions: np.ndarray, path_segment: np.ndarray,
@@ -509,6 +620,7 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
     plan = _SegmentPlanner(limits)
     segments = [plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
                 for k in range(len(all_points) - 1)]
+    phases = [_phases(segment, limits.dof) for segment in segments]
     halvings = np.zeros(len(all_points), dtype=np.int64)
     # Each segment's worst deviation when its ends were last slowed down (inf: never).
     slowed_from = np.full(len(all_points) - 1, np.inf)
@@ -528,14 +640,14 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
         np.maximum.at(worst, seg_of[on_path], np.where(outside, np.inf, deviation))
         return deviation, worst
 
-    times, P, Vs, As, starts, total, seg_of = _sample(segments, rate)
+    times, P, Vs, As, starts, total, seg_of = _sample(segments, rate, phases)
     deviation, worst = worst_of(P, seg_of)
     for repair in range(MAX_REPAIR_ROUNDS + 1):
         bad = np.flatnonzero(worst > joint_path.max_dev_m)
         if not len(bad):
             if repair:
                 # The repairs were judged on each segment's own samples; judge the setpoints.
-                times, P, Vs, As, starts, total, seg_of = _sample(segments, rate)
+                times, P, Vs, As, starts, total, seg_of = _sample(segments, rate, phases)
                 deviation, worst = worst_of(P, seg_of)
                 bad = np.flatnonzero(worst > joint_path.max_dev_m)
             if not len(bad):
@@ -578,17 +690,19 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
         # sample may get an upper bound of its deviation where alone it got the exact figure,
         # but only where that bound is within max_dev_m: which segments stray is the same.
         replanned = sorted({k for i in touched for k in (i - 1, i) if 0 <= k < len(segments)})
-        samples, owners = [], []
+        owners, local_times = [], []
         for k in replanned:
             segments[k] = plan(all_points[k], V[k], all_points[k + 1], V[k + 1])
+            phases[k] = _phases(segments[k], limits.dof)
             if k >= first:
                 local = np.append(np.arange(0.0, segments[k].duration, 1.0 / rate),
                                   segments[k].duration)
-                samples += [segments[k].at_time(t)[0] for t in local.tolist()]
+                local_times.append(local)
                 owners.append(np.full(len(local), k))
         if owners:
             seg_k = np.concatenate(owners)
-            checked = worst_of(np.array(samples), seg_k)[1]
+            checked = worst_of(_states(segments, phases, seg_k, np.concatenate(local_times))[0],
+                               seg_k)[1]
             for k in np.unique(seg_k).tolist():
                 worst[k] = checked[k]
     at_rest = all(not V[i].any() for k in bad.tolist() for i in (k, k + 1))
@@ -598,6 +712,20 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
                       f"{bad.tolist()} "
                       + ("even at rest there; densify the joint path" if at_rest else
                          f"after {MAX_REPAIR_ROUNDS} rounds of slowing down"))
+
+
+def warm_up(robot) -> float:
+    """Plan and time one short hook motion from ``robot.home`` (a
+    :class:`ptpnet_core.kinematics.RobotModel`), so that numba compiles the IK and timing
+    kernels, or loads them from its cache, now rather than on the first real trajectory (the
+    first compilation takes seconds). Returns the seconds it took."""
+    t0 = time.perf_counter()
+    T = robot.fk(robot.home)
+    W = np.stack([T, T, T])
+    W[1, 2, 3] -= 0.02
+    W[2, 0, 3] += 0.02
+    time_joint_path(robot.solve_trajectory_ik(W, robot.home), robot.limits)
+    return time.perf_counter() - t0
 
 
 def _check_limits(V: np.ndarray, A: np.ndarray, limits: JointLimits) -> None:

@@ -134,6 +134,11 @@ class TrajectoryStreamer(Node):
         # One RobotModel, used only from this node's callbacks, which the single-threaded
         # executor of main() runs one at a time (RobotModel is not thread-safe).
         self.robot = RobotModel.from_config(self.config.robot_config or None, hook=hook)
+        from ptpnet_core.timing import warm_up
+
+        # The IK and timing kernels compile (or load from numba's cache) here, not during the
+        # first pick.
+        warm = warm_up(self.robot)
         self._q: np.ndarray | None = None
         self._q_time = -math.inf
         self._active = None
@@ -155,7 +160,8 @@ class TrajectoryStreamer(Node):
         self.timer.cancel()
         self.get_logger().info(
             f"ready: {len(self.robot.joint_names)} joints, {self.config.control_rate_hz:g} Hz, "
-            f"path bound {self.config.max_deviation_m * 1000:g} mm")
+            f"path bound {self.config.max_deviation_m * 1000:g} mm, planning kernels ready "
+            f"in {warm:.2f} s")
 
     @property
     def executing(self) -> bool:

@@ -77,15 +77,63 @@ def test_fk_matches_pinocchio_frame_placement(robot):
         np.testing.assert_allclose(T_batch, expected, atol=1e-12)
         np.testing.assert_allclose(p, expected[:3, 3], atol=1e-12)
         np.testing.assert_allclose(robot.fk_flange(q), data.oMf[tool0].homogeneous, atol=1e-12)
-    # The UR5's chain of RY/RZ joints takes the vectorised chain (for as many rows as these);
-    # pinocchio's per-row loop, kept for other chains and few rows, gives the same points.
-    assert robot._chain_fk is not None and len(Q) >= robot._chain_fk.MIN_ROWS
-    vectorised = robot.fk_tool_points(Q)
+    # The UR5's chain of RY/RZ joints takes the compiled chain kernel; pinocchio's per-row
+    # loop, kept for other chains, gives the same points (one row and many).
+    assert robot._chain_fk is not None
+    compiled = robot.fk_tool_points(Q)
+    single = robot.fk_tool_points(Q[:1])
     chain, robot._chain_fk = robot._chain_fk, None
     try:
-        np.testing.assert_allclose(robot.fk_tool_points(Q), vectorised, atol=1e-12)
+        np.testing.assert_allclose(robot.fk_tool_points(Q), compiled, atol=1e-12)
+        np.testing.assert_allclose(robot.fk_tool_points(Q[:1]), single, atol=1e-12)
     finally:
         robot._chain_fk = chain
+
+
+def test_compiled_ik_and_pinocchio_ik_agree(robot):
+    """The kernel's LM (position and rotation-log error, exact Jacobian) and pinocchio's (SE(3)
+    log) both reach the target from the same seeds, onto the same solution."""
+    rng = np.random.default_rng(3)
+    chain = robot._chain_fk
+    for _ in range(20):
+        q_goal = np.clip(robot.home + rng.normal(0.0, 0.4, 6), robot.limits.lower,
+                         robot.limits.upper)
+        T = robot.fk(q_goal)
+        seed = q_goal + rng.normal(0.0, 0.15, 6)
+        fast = robot.solve_ik(T, seed)
+        robot._chain_fk = None
+        try:
+            slow = robot.solve_ik(T, seed)
+        finally:
+            robot._chain_fk = chain
+        assert fast.success and slow.success, (fast.reason, slow.reason)
+        # Both iterate to 2 % of the tolerances (1e-5 m here), which leaves the joints within
+        # a few 1e-5 rad of each other, not bit for bit.
+        np.testing.assert_allclose(fast.q, slow.q, atol=3e-4)
+        assert fast.iterations == slow.iterations
+        # The reported errors are the reached pose's, measured apart from the solver.
+        reached = robot.fk(fast.q)
+        assert abs(np.linalg.norm(reached[:3, 3] - T[:3, 3]) - fast.position_error_m) < 1e-9
+        assert fast.position_error_m <= 0.02 * robot.ik.position_tolerance_m
+
+
+def test_rotation_log_kernel_matches_pinocchio_at_zero_and_near_pi():
+    import pinocchio as pin
+
+    from ptpnet_core.chain_kernels import log3
+
+    rng = np.random.default_rng(0)
+    out = np.empty(3)
+    for angle in (0.0, 1e-9, 1e-5, 0.3, 2.0, np.pi - 1e-3, np.pi - 1e-6, np.pi):
+        for _ in range(5):
+            axis = rng.normal(size=3)
+            R = pin.exp3(axis / np.linalg.norm(axis) * angle)
+            theta = log3(R, out)
+            assert abs(theta - angle) < 1e-9
+            # Exactly at π both ±axis are the log; compare the rotations they give.
+            np.testing.assert_allclose(pin.exp3(out), R, atol=1e-9)
+            if angle < np.pi - 1e-3:
+                np.testing.assert_allclose(out, pin.log3(R), atol=1e-9)
 
 
 def test_hook_mount_from_hook_yaml_and_from_an_array(robot, offset_robot):
@@ -384,3 +432,22 @@ def test_path_deviation_bounds_the_whole_hook_not_only_its_origin(robot):
     arm = max(np.linalg.norm(hook.finger_tip()[:2]), np.linalg.norm(hook.shaft_top()[:2]))
     assert dev == pytest.approx(2 * arm * np.sin(np.radians(5.0)), rel=1e-6)
     assert robot._line_deviation(q[None], T[0], T[0]) < 1e-12
+    # The compiled step check (the trajectory IK's) against plain numpy on pinocchio's FK.
+    rng = np.random.default_rng(1)
+    fractions = np.array([0.25, 0.5, 0.75])
+    pts = robot.tool_points_E
+    for _ in range(10):
+        q_a = robot.home + rng.normal(0.0, 0.2, 6)
+        q_b = q_a + rng.normal(0.0, 0.05, 6)
+        T_a, T_b = robot.fk(q_a), robot.fk(q_b)
+        a, b = pts @ T_a[:3, :3].T + T_a[:3, 3], pts @ T_b[:3, :3].T + T_b[:3, 3]
+        expected = 0.0
+        for f in fractions:
+            T_f = robot.fk(q_a + f * (q_b - q_a))
+            for p, a_j, b_j in zip(pts @ T_f[:3, :3].T + T_f[:3, 3], a, b, strict=True):
+                s = np.clip((p - a_j) @ (b_j - a_j) / ((b_j - a_j) @ (b_j - a_j)), 0.0, 1.0)
+                expected = max(expected, float(np.linalg.norm(p - a_j - s * (b_j - a_j))))
+        assert expected > 1e-5
+        assert abs(robot._step_deviation(q_a, q_b, fractions, T_a, T_b) - expected) < 1e-12
+        assert abs(robot._line_deviation(q_a + fractions[:, None] * (q_b - q_a), T_a, T_b)
+                   - expected) < 1e-12

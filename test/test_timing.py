@@ -115,6 +115,40 @@ def test_sample_matches_the_setpoints_and_holds_the_ends(timed):
         timed.sample(float("nan"))
 
 
+def test_compiled_sampling_is_ruckigs_at_time_with_brake_phases(robot):
+    """The setpoints come from the segments' extracted jerk profiles (compiled), not from
+    ruckig's ``at_time``; on segments whose start is beyond the velocity limit (ruckig brakes
+    first) and ones with moving ends they must still be its states."""
+    from ptpnet_core.timing import _phases, _states
+
+    rng = np.random.default_rng(5)
+    limits = robot.limits
+    plan = _SegmentPlanner(limits)
+    segments, braked = [], 0
+    for _ in range(12):
+        p0 = rng.uniform(-1.0, 1.0, 6)
+        p1 = p0 + rng.uniform(-0.3, 0.3, 6)
+        v0 = rng.uniform(-1.6, 1.6, 6) * limits.velocity   # often above the limit
+        v1 = rng.uniform(-0.3, 0.3, 6) * limits.velocity
+        segment = plan(p0, v0, p1, v1)
+        braked += any(profile.brake.duration > 0 for profile in segment.profiles[0])
+        segments.append(segment)
+    assert braked >= 3
+    phases = [_phases(segment, limits.dof) for segment in segments]
+    assert all(rows is not None for rows in phases)
+    seg_of = np.repeat(np.arange(len(segments)), 50)
+    local = np.concatenate([np.linspace(0.0, s.duration, 50) for s in segments])
+    P, V, A = _states(segments, phases, seg_of, local)
+    # A segment without extracted phases is sampled by ruckig itself: the same states.
+    P2, V2, A2 = _states(segments, [None, *phases[1:]], seg_of, local)
+    for k, (s, t) in enumerate(zip(seg_of.tolist(), local.tolist(), strict=True)):
+        p, v, a = segments[s].at_time(t)
+        for ours in ((P[k], V[k], A[k]), (P2[k], V2[k], A2[k])):
+            np.testing.assert_allclose(ours[0], p, atol=1e-12)
+            np.testing.assert_allclose(ours[1], v, atol=1e-12)
+            np.testing.assert_allclose(ours[2], a, atol=1e-12)
+
+
 def test_pass_through_points_keep_moving(robot, path, timed):
     # Chained segments pass through the dense points without stopping at each: faster than
     # timing every segment rest-to-rest.
