@@ -1,6 +1,9 @@
 """Robot kinematics with pinocchio: the arm of ``config/robot.yaml`` (a UR5 from
 example-robot-data) carrying the hook, forward kinematics of the hook tool frame E, damped
 least-squares IK, Cartesian-path IK for a 9-waypoint hook trajectory, and the camera calibration.
+The model comes from pinocchio; on a chain of revolute joints (the UR5) the hot paths (FK of many
+rows, the IK iteration, the step checks) run in the compiled kernels of
+:mod:`ptpnet_core.chain_kernels`, which agree with pinocchio to rounding (tested).
 
 Frames: ``base_link`` is the robot base (z up, the table top is the plane z = 0); ``tool0`` is the
 flange; E is the hook tool frame of ``config/hook.yaml``. ``T_base_E`` maps E to base_link.
