@@ -44,6 +44,10 @@ How (all in the camera frame of the frame):
 
 The depth only shows surfaces that face the camera: a penetration of a hidden wall is not seen
 and not fixed. Nothing here knows the shoe's model.
+
+Speed: a round looks up only the spheres that can have come within the limit since their last
+lookup, on a uniform grid of the points (``_PointGrid``, the answers of a k-d tree with a
+distance bound), and moves the spheres in one compiled pass.
 """
 
 from __future__ import annotations
@@ -51,8 +55,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
-from scipy.spatial import cKDTree  # here, not at the first frame: it takes 0.3 s to load
 
 from ptpnet_core import se3
 from ptpnet_core.camera import PinholeCamera
@@ -261,11 +265,120 @@ def _waypoint_shifts(push: np.ndarray, edge: np.ndarray, wa: np.ndarray, wb: np.
     return total
 
 
-def _may_intrude(d_ref: np.ndarray, moved_m: np.ndarray, limit_m: float) -> np.ndarray:
-    """Which spheres can be within ``limit_m`` of a point: those whose distance ``d_ref`` where
-    they were last looked up (a lower bound beyond the lookup margin), less how far they have
-    moved since, is."""
-    return d_ref - moved_m < limit_m
+#: The nearest-point grid holds at most about this many cells (its cells grow beyond the
+#: lookup bound where the points span more than that allows).
+_GRID_MAX_CELLS = 1 << 21
+
+
+class _PointGrid:
+    """Nearest visible point within a bound, on a uniform grid of cells at least the bound
+    wide (so a point within it lies in the 27 cells around the query): the answers of
+    ``scipy.spatial.cKDTree.query(x, distance_upper_bound=bound)`` (distance, or inf and
+    ``len(points)`` beyond it), for the refinement's many bounded queries at a fraction of
+    the cost."""
+
+    def __init__(self, points: np.ndarray, bound_m: float) -> None:
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.bound_m = float(bound_m)
+        low = self.points.min(axis=0)
+        extent = self.points.max(axis=0) - low
+        cell = max(self.bound_m, float(np.prod(extent + self.bound_m) / _GRID_MAX_CELLS)
+                   ** (1.0 / 3.0))
+        self.low, self.cell = low, cell
+        self.dims = (np.floor(extent / cell).astype(np.int64) + 1)
+        self.order, self.starts = _grid_build(self.points, low, cell, self.dims)
+
+    def query(self, X: np.ndarray, look: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(distances, indices) of the nearest point within the bound for the rows of X
+        (M, 3) (where ``look``, if given; the others get inf and ``len(points)``)."""
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        look = np.ones(len(X), dtype=np.bool_) if look is None else look
+        return _grid_query(self.points, self.low, self.cell, self.dims, self.order,
+                           self.starts, X, look, self.bound_m)
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid_build(points, low, cell, dims):
+    """The points' order by cell and each cell's start in it (ncells + 1)."""
+    n = len(points)
+    flat = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        ix = min(int((points[k, 0] - low[0]) / cell), dims[0] - 1)
+        iy = min(int((points[k, 1] - low[1]) / cell), dims[1] - 1)
+        iz = min(int((points[k, 2] - low[2]) / cell), dims[2] - 1)
+        flat[k] = (ix * dims[1] + iy) * dims[2] + iz
+    order = np.argsort(flat, kind="mergesort")
+    starts = np.zeros(dims[0] * dims[1] * dims[2] + 1, dtype=np.int64)
+    for k in range(n):
+        starts[flat[k] + 1] += 1
+    for c in range(1, len(starts)):
+        starts[c] += starts[c - 1]
+    return order, starts
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid_query(points, low, cell, dims, order, starts, X, look, bound):
+    n = len(points)
+    d_out = np.full(len(X), np.inf)
+    j_out = np.full(len(X), n, dtype=np.int64)
+    bound2 = bound * bound
+    for m in range(len(X)):
+        if not look[m]:
+            continue
+        fx = (X[m, 0] - low[0]) / cell
+        fy = (X[m, 1] - low[1]) / cell
+        fz = (X[m, 2] - low[2]) / cell
+        if fx < -1.0 or fy < -1.0 or fz < -1.0 or fx >= dims[0] + 1.0 \
+                or fy >= dims[1] + 1.0 or fz >= dims[2] + 1.0:
+            continue
+        cx, cy, cz = math.floor(fx), math.floor(fy), math.floor(fz)
+        best, best_j = bound2, -1
+        for ix in range(max(cx - 1, 0), min(cx + 1, dims[0] - 1) + 1):
+            for iy in range(max(cy - 1, 0), min(cy + 1, dims[1] - 1) + 1):
+                base = (ix * dims[1] + iy) * dims[2]
+                for iz in range(max(cz - 1, 0), min(cz + 1, dims[2] - 1) + 1):
+                    c = base + iz
+                    for k in range(starts[c], starts[c + 1]):
+                        p = order[k]
+                        dx = points[p, 0] - X[m, 0]
+                        dy = points[p, 1] - X[m, 1]
+                        dz = points[p, 2] - X[m, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < best or (d2 == best and best_j >= 0 and p < best_j):
+                            best, best_j = d2, p
+        if best_j >= 0:
+            d_out[m] = math.sqrt(best)
+            j_out[m] = best_j
+    return d_out, j_out
+
+
+#: Look up only the spheres that can have come within the limit (see ``intrusion`` in
+#: :func:`refine_trajectory`); False looks up every sphere every round (the tests compare).
+_PRUNE_LOOKUPS = True
+
+
+@numba.njit(cache=True, nogil=True)
+def _shifted_spheres(X0: np.ndarray, wa: np.ndarray, wb: np.ndarray, edge: np.ndarray,
+                     full: np.ndarray, X_ref: np.ndarray, d_ref: np.ndarray, limit_m: float,
+                     prune: bool, X: np.ndarray) -> np.ndarray:
+    """Sphere centres with the waypoint shifts ``full`` (goal + 1, 3) into X (M, 3): sphere m
+    at fraction wb[m] of edge (edge[m], edge[m] + 1) moves by wa·full[edge] + wb·full[edge+1].
+    Returns which spheres can be within ``limit_m`` of a point: those whose distance
+    ``d_ref`` where they were last looked up (at X_ref; a lower bound beyond the lookup
+    margin), less how far they have moved since, is (every sphere without ``prune``). One
+    compiled pass: the refinement's rounds spent most of their time on these array
+    operations."""
+    look = np.empty(len(X0), dtype=np.bool_)
+    for m in range(len(X0)):
+        i = edge[m]
+        moved2 = 0.0
+        for r in range(3):
+            x = X0[m, r] + wa[m] * full[i, r] + wb[m] * full[i + 1, r]
+            X[m, r] = x
+            moved2 += (x - X_ref[m, r]) ** 2
+        look[m] = not prune or d_ref[m] - math.sqrt(moved2) < limit_m
+    return look
 
 
 def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,
@@ -321,8 +434,9 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     edge = np.repeat(edge_s, k)[near]
     frac = np.repeat(frac_s, k)[near]
     X0 = X0[near]
-    tree = cKDTree(points)
-    wa, wb, ib = 1.0 - frac, frac, edge + 1
+    reach_m = limit + _LOOKUP_MARGIN_M
+    grid = _PointGrid(points, reach_m)
+    wa, wb = 1.0 - frac, frac
     # Waypoints 0 … goal−1 move; the goal (and the lift with it) only by max_goal_shift_m.
     movable = goal + 1 if config.max_goal_shift_m > 0 else goal
     caps = np.full((movable, 1), config.max_shift_m)
@@ -337,8 +451,7 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     # is at least that distance less m from every point, so a round only looks up the spheres
     # for which that could fall below the limit, and records where they are now: the same
     # answers as looking up every sphere, for a fraction of the queries.
-    reach_m = limit + _LOOKUP_MARGIN_M
-    d_ref = np.minimum(tree.query(X0, distance_upper_bound=reach_m)[0], reach_m)
+    d_ref = np.minimum(grid.query(X0)[0], reach_m)
     X_ref = X0.copy()
 
     def intrusion(shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -347,12 +460,13 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
         within the limit)."""
         full = np.zeros((goal + 1, 3))
         full[:movable] = shift
-        X = X0 + wa[:, None] * full[edge] + wb[:, None] * full[ib]
-        look = _may_intrude(d_ref, np.linalg.norm(X - X_ref, axis=1), limit)
+        X = np.empty_like(X0)
+        look = _shifted_spheres(X0, wa, wb, edge, full, X_ref, d_ref, limit, _PRUNE_LOOKUPS,
+                                X)
         short = np.zeros(len(X))
         nearest = np.full(len(X), len(points))
         if look.any():
-            d, j = tree.query(X[look], distance_upper_bound=reach_m)
+            d, j = grid.query(X[look])
             inside = d < limit
             short[look] = np.where(inside, limit - d, 0.0)
             nearest[look] = np.where(inside, j, len(points))

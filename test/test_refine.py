@@ -205,8 +205,7 @@ def test_looking_up_only_the_spheres_a_shift_can_bring_near_changes_no_answer(ho
         T[:-2, :3, 3] += rng.normal(0.0, 0.003, (len(T) - 2, 3))
         cases.append((T, depth, mask))
     pruned = [refine_trajectory(T, d, m, K, hook, config) for T, d, m in cases]
-    monkeypatch.setattr(refine, "_may_intrude",
-                        lambda d0, moved, limit: np.ones(len(d0), dtype=bool))
+    monkeypatch.setattr(refine, "_PRUNE_LOOKUPS", False)
     full = [refine_trajectory(T, d, m, K, hook, config) for T, d, m in cases]
     assert sum(r.applied for r in full) >= 3
     for a, b in zip(pruned, full, strict=True):
@@ -255,3 +254,34 @@ def test_config_is_checked_and_the_cell_and_the_evaluation_agree():
     cell = cell["inference"]["ros__parameters"]["refine"]
     assert RefineConfig.from_dict(evaluation) == RefineConfig.from_dict(cell)
     assert asdict(RefineConfig.from_dict(cell)) == asdict(RefineConfig())
+
+
+@pytest.mark.parametrize("spread", [0.3, 40.0])  # a shoe's points; points far apart (big cells)
+def test_point_grid_answers_as_a_kd_tree_with_a_distance_bound(spread):
+    from scipy.spatial import cKDTree
+
+    from ptpnet_core.refine import _PointGrid
+
+    rng = np.random.default_rng(4)
+    points = rng.uniform(0.0, spread, (3000, 3)) + np.array([0.1, -0.2, 0.5])
+    points[:500] = points[0] + rng.normal(0.0, 0.004, (500, 3))  # a dense patch
+    bound = 0.0145
+    grid = _PointGrid(points, bound)
+    queries = np.concatenate([points[rng.integers(0, len(points), 2000)]
+                              + rng.normal(0.0, 0.01, (2000, 3)),
+                              rng.uniform(-1.0, spread + 1.0, (2000, 3))])
+    d, j = grid.query(queries)
+    d_ref = cKDTree(points).query(queries, distance_upper_bound=bound)[0]
+    found = np.isfinite(d_ref)
+    assert found.sum() > 1000
+    np.testing.assert_array_equal(np.isfinite(d), found)
+    np.testing.assert_allclose(d[found], d_ref[found], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(j[~found], len(points))
+    # The same nearest point (or one exactly as near).
+    same = np.linalg.norm(points[j[found]] - queries[found], axis=1)
+    np.testing.assert_allclose(same, d_ref[found], rtol=0, atol=1e-15)
+    # A row mask answers only those rows.
+    look = rng.random(len(queries)) < 0.3
+    d_look, j_look = grid.query(queries, look)
+    np.testing.assert_array_equal(d_look[look], d[look])
+    assert np.isinf(d_look[~look]).all() and (j_look[~look] == len(points)).all()
