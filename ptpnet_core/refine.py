@@ -53,6 +53,7 @@ distance bound), and moves the spheres in one compiled pass.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numba
@@ -379,6 +380,22 @@ def _shifted_spheres(X0: np.ndarray, wa: np.ndarray, wb: np.ndarray, edge: np.nd
             moved2 += (x - X_ref[m, r]) ** 2
         look[m] = not prune or d_ref[m] - math.sqrt(moved2) < limit_m
     return look
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the refinement's kernels on a few points, so that
+    the first frame does not pay for it (the first compilation takes seconds). Returns the
+    seconds it took."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(0)
+    grid = _PointGrid(rng.uniform(0.0, 0.1, (50, 3)), 0.01)
+    X0 = np.ascontiguousarray(rng.uniform(0.0, 0.1, (20, 3)))
+    X = np.empty_like(X0)
+    look = _shifted_spheres(X0, np.full(len(X0), 0.5), np.full(len(X0), 0.5),
+                            np.zeros(len(X0), dtype=np.int64), np.zeros((2, 3)), X0.copy(),
+                            np.zeros(len(X0)), 0.01, _PRUNE_LOOKUPS, X)
+    grid.query(X[look])
+    return time.perf_counter() - t0
 
 
 def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,

@@ -725,6 +725,10 @@ def warm_up(robot) -> float:
     W[1, 2, 3] -= 0.02
     W[2, 0, 3] += 0.02
     time_joint_path(robot.solve_trajectory_ik(W, robot.home), robot.limits)
+    # The repairs' speed caps take a path of their own.
+    points = np.linspace(robot.home, robot.home + 0.05, 5)
+    pass_through_velocities(points, robot.limits, max_speed=np.array([np.inf, 0.0, np.inf,
+                                                                      np.inf, np.inf]))
     return time.perf_counter() - t0
 
 

@@ -47,6 +47,7 @@ from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import TrajectoryPredictor
 from ptpnet_core.refine import RefineConfig, penetration_m, refine_trajectory, rejection
+from ptpnet_core.refine import warm_up as refine_warm_up
 from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
@@ -178,6 +179,8 @@ class InferenceNode(Node):
         self.predictor = TrajectoryPredictor.from_checkpoint(path, self.config.device)
         self.training_camera = PinholeCamera.from_yaml(config_dir() / "camera.yaml")
         self.hook = load_hook(self.config.hook_config or None)
+        # The refinement's kernels compile (or load from numba's cache) now, not on a frame.
+        warm = refine_warm_up()
         self.sync = ApproximateTimeSync(STREAMS, self.config.sync)
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
         self.mailbox = Mailbox()
@@ -211,7 +214,8 @@ class InferenceNode(Node):
                                         daemon=True)
         self._worker.start()
         self.get_logger().info(f"PtPNet {path} on {self.config.device}, "
-                               f"{self.config.threads} thread(s)")
+                               f"{self.config.threads} thread(s); refinement kernels ready in "
+                               f"{warm:.2f} s")
 
     # -- executor side ------------------------------------------------------------------------
 
