@@ -41,7 +41,6 @@ TOOL_FRAME = "hook_E"
 _EYE3 = np.eye(3)
 _EYE6 = np.eye(6)
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
-_NO_ROWS = np.empty((0, 3))
 
 
 class UnreachableError(PtpnetError):
@@ -351,16 +350,6 @@ class _ChainFK:
                                           np.ascontiguousarray(T_out_root[:3, :3]),
                                           np.ascontiguousarray(T_out_root[:3, 3]),
                                           np.ascontiguousarray(points, dtype=np.float64))
-
-    def pose(self, q: np.ndarray) -> np.ndarray:
-        """Root ← frame (4, 4) at joints q."""
-        T = np.eye(4)
-        R, t = np.empty((3, 3)), np.empty(3)
-        chain_kernels.chain_pose(self.placements, self.axes, self.q_index, self.tail,
-                                 np.ascontiguousarray(q, dtype=np.float64), R, t,
-                                 _NO_ROWS, _NO_ROWS)
-        T[:3, :3], T[:3, 3] = R, t
-        return T
 
     def solve(self, T_root_goal: np.ndarray, q_seed: np.ndarray, lower: np.ndarray,
               upper: np.ndarray, iterations: int, stop_position_m: float,

@@ -13,6 +13,10 @@ segment from it, which ruckig then phase-synchronises onto its straight joint-sp
 worst this ends in rest-to-rest phase-synchronised segments, which move on straight joint-space
 lines (those the IK densified for the bound).
 
+The setpoints are integrated from each segment's own jerk profiles (ruckig's ``profiles``; the
+same states as its ``at_time`` to rounding, tested) and the speed plan's loops are compiled with
+numba: per-call overhead, not arithmetic, was the cost of timing a trajectory.
+
 Units: radians, rad/s, rad/s², rad/s³, seconds; positions (K, 6) in the robot's joint order.
 """
 
