@@ -194,8 +194,9 @@ def solve_ik(placements, axes, q_index, tail, R_goal, t_goal, q_seed, lower, upp
     q = np.empty(nq)
     for i in range(nq):
         q[i] = min(max(q_seed[i], lower[i]), upper[i])
-    R, t = np.empty((3, 3)), np.empty(3)
+    R, t, R_new, t_new = np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty(3)
     origins, joint_axes = np.empty((J, 3)), np.empty((J, 3))
+    origins_new, joint_axes_new = np.empty((J, 3)), np.empty((J, 3))
     e, e_new, M = np.empty(6), np.empty(6), np.empty((3, 3))
     chain_pose(placements, axes, q_index, tail, q, R, t, origins, joint_axes)
     cost = _pose_error(R, t, R_goal, t_goal, e, M)
@@ -205,7 +206,6 @@ def solve_ik(placements, axes, q_index, tail, R_goal, t_goal, q_seed, lower, upp
     Jl_inv = np.empty((3, 3))
     mu = 1.0
     it = 0
-    none = np.empty((0, 3))
     while it < iterations:
         ep = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
         er = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
@@ -261,20 +261,24 @@ def solve_ik(placements, axes, q_index, tail, R_goal, t_goal, q_seed, lower, upp
             scale = 0.5 / biggest if biggest > 0.5 else 1.0
             for i in range(nq):
                 q_new[i] = min(max(q[i] + step[i] * scale, lower[i]), upper[i])
-            chain_pose(placements, axes, q_index, tail, q_new, R, t, none, none)
-            cost_new = _pose_error(R, t, R_goal, t_goal, e_new, M)
+            chain_pose(placements, axes, q_index, tail, q_new, R_new, t_new, origins_new,
+                       joint_axes_new)
+            cost_new = _pose_error(R_new, t_new, R_goal, t_goal, e_new, M)
             if cost_new < cost or lam > 1e6:
                 break
             lam *= 10.0
         if cost_new >= cost:
             break
-        q[:] = q_new
-        e[:] = e_new
+        # The trial's pose and joint frames become the current ones.
+        q, q_new = q_new, q
+        e, e_new = e_new, e
+        R, R_new = R_new, R
+        t, t_new = t_new, t
+        origins, origins_new = origins_new, origins
+        joint_axes, joint_axes_new = joint_axes_new, joint_axes
         cost = cost_new
-        chain_pose(placements, axes, q_index, tail, q, R, t, origins, joint_axes)
         mu = max(mu * 0.5, 1e-3)
-    chain_pose(placements, axes, q_index, tail, q, R, t, none, none)
-    _pose_error(R, t, R_goal, t_goal, e, M)
+    # e is always the error at q.
     position_error = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     rotation_error = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
     return q, it, position_error, rotation_error
