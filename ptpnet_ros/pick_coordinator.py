@@ -368,15 +368,20 @@ class PickCoordinator(Node):
                          camera: tuple[int, PoseArray] | None) -> None:
         """Image → trajectory (the camera-frame trajectory's arrival) and trajectory → robot
         frame (from there to the robot-frame one), when the camera-frame one was heard.
-        Trajectory → robot frame is this process's view of two other processes' messages, so
-        it can be slightly negative."""
+
+        The two copies come from two processes over two subscriptions, so under load the
+        robot-frame one, made from the other, can be heard first. The camera-frame trajectory
+        existed by then, so it counts as ready at the earlier of the two arrivals, and the
+        transform stage is 0 ms rather than negative; the two stages always add up to
+        image → robot frame."""
         report["image_to_robot_ms"] = (robot_arrival_ns - stamp_ns) / 1e6
         if camera is None:
             report["image_to_trajectory_ms"] = math.nan
             report["trajectory_to_robot_ms"] = math.nan
             return
-        report["image_to_trajectory_ms"] = (camera[0] - stamp_ns) / 1e6
-        report["trajectory_to_robot_ms"] = (robot_arrival_ns - camera[0]) / 1e6
+        ready_ns = min(camera[0], robot_arrival_ns)
+        report["image_to_trajectory_ms"] = (ready_ns - stamp_ns) / 1e6
+        report["trajectory_to_robot_ms"] = (robot_arrival_ns - ready_ns) / 1e6
 
 
 def _format_ms(value: float) -> str:

@@ -83,9 +83,7 @@ def test_one_pick_through_the_whole_cell(tmp_path, ros_domain_id, models):
     for stage in ("image_to_trajectory", "trajectory_to_robot", "ik_timing", "total"):
         latency = figures["latency_ms"][stage]
         assert latency["n"] == 1 and latency["p95"] == latency["median"], (stage, latency)
-        # Arrival times of two processes' messages in a third: only the sum is ordered.
-        if stage != "trajectory_to_robot":
-            assert latency["median"] >= 0, (stage, latency)
+        assert latency["median"] >= 0, (stage, latency)
     assert (pick["image_to_trajectory_ms"] + pick["trajectory_to_robot_ms"]
             <= pick["total_ms"])
     if pick["outcome"] != "refused":

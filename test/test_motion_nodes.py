@@ -718,3 +718,23 @@ def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
                          load_judge_config())
     assert result["outcome"] == verdict.outcome.value
     assert result["success"] == ("true" if verdict.success else "false")
+
+
+@pytest.mark.parametrize("camera_ms, robot_ms, expected", [
+    (40.0, 43.0, (40.0, 3.0)),   # the usual order: the camera-frame copy is heard first
+    (45.0, 43.0, (43.0, 0.0)),   # delivered late: it existed when the robot-frame one came
+])
+def test_stage_latencies_split_image_to_robot_frame_without_negative_stages(
+        camera_ms, robot_ms, expected):
+    stamp_ns = 1_000_000_000
+    report: dict = {}
+    PickCoordinator._stage_latencies(report, stamp_ns, stamp_ns + int(robot_ms * 1e6),
+                                     (stamp_ns + int(camera_ms * 1e6), PoseArray()))
+    assert report["image_to_robot_ms"] == pytest.approx(robot_ms)
+    assert (report["image_to_trajectory_ms"], report["trajectory_to_robot_ms"]) == \
+        pytest.approx(expected)
+    report = {}
+    PickCoordinator._stage_latencies(report, stamp_ns, stamp_ns + int(robot_ms * 1e6), None)
+    assert report["image_to_robot_ms"] == pytest.approx(robot_ms)
+    assert math.isnan(report["image_to_trajectory_ms"])
+    assert math.isnan(report["trajectory_to_robot_ms"])
