@@ -480,15 +480,13 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
         X = np.empty_like(X0)
         look = _shifted_spheres(X0, wa, wb, edge, full, X_ref, d_ref, limit, _PRUNE_LOOKUPS,
                                 X)
-        short = np.zeros(len(X))
-        nearest = np.full(len(X), len(points))
-        if look.any():
-            d, j = grid.query(X[look])
-            inside = d < limit
-            short[look] = np.where(inside, limit - d, 0.0)
-            nearest[look] = np.where(inside, j, len(points))
-            d_ref[look] = np.minimum(d, reach_m)
-            X_ref[look] = X[look]
+        # Spheres not looked up get inf: no shortfall, no nearest point.
+        d, j = grid.query(X, look)
+        inside = d < limit
+        short = np.where(inside, limit - d, 0.0)
+        nearest = np.where(inside, j, len(points))
+        d_ref[look] = np.minimum(d[look], reach_m)
+        X_ref[look] = X[look]
         return X, short, nearest
 
     shift = np.zeros((movable, 3))
