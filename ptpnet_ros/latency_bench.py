@@ -21,7 +21,9 @@ bench measures, from each frame's stamp (its ``camera_info`` carries it) to the 
   coordinator, the bench sends the newest robot-frame trajectory to ``/ptpnet/execute_trajectory``
   whenever the streamer is idle; only accepted (reachable) trajectories give a figure, and the
   refusals are counted with the first reason (an untrained network's trajectories are mostly
-  out of reach).
+  out of reach). A command the streamer does not answer within ``ACCEPT_WAIT_S`` (lost while
+  the middleware was still matching the two ends: seen once, on a first run whose streamer
+  spent 12 s compiling its kernels) is counted ``unanswered`` and the next trajectory is sent.
 
 ``params`` repeats the ``--param`` overrides the nodes ran with.
 
@@ -55,6 +57,9 @@ WARMUP_FRAMES = 10
 # Longest wait, after the measured frames, for the execution in flight to report its first
 # setpoint latency (a pick trajectory takes a few seconds of arm motion).
 EXECUTION_WAIT_S = 30.0
+# A command the streamer has neither accepted nor refused after this long is taken as lost (as
+# pick_coordinator's accept_timeout_s, 2 s by default, fails a pick).
+ACCEPT_WAIT_S = 2.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,6 +85,54 @@ def _trend(latencies: list[float]) -> dict:
     first, last = float(np.median(latencies[:third])), float(np.median(latencies[-third:]))
     return {"first_third_ms": first, "last_third_ms": last,
             "ratio": last / first if first > 0 else None}
+
+
+class ExecutionProbe:
+    """The bench's stand-in for the coordinator: when to send the streamer a trajectory, and
+    what came back. One command at a time; the next one once the streamer has finished with
+    it (refused, done or aborted) or has not answered within ``accept_wait_s``."""
+
+    def __init__(self, accept_wait_s: float = ACCEPT_WAIT_S) -> None:
+        self.accept_wait_s = accept_wait_s
+        self.counts = {"attempts": 0, "accepted": 0, "refused": 0, "aborted": 0,
+                       "unanswered": 0, "first_refusal": ""}
+        self.first_setpoint_ms: list[float] = []
+        self._sent_at: float | None = None   # while a command is out
+        self._answered = False
+
+    def due(self, now_s: float) -> bool:
+        """Whether to send a command now: none is out, or the one out went unanswered."""
+        if self._sent_at is not None and not self._answered \
+                and now_s - self._sent_at > self.accept_wait_s:
+            self.counts["unanswered"] += 1
+            self._sent_at = None
+        return self._sent_at is None
+
+    def sent(self, now_s: float) -> None:
+        self.counts["attempts"] += 1
+        self._sent_at, self._answered = now_s, False
+
+    def on_status(self, values: dict[str, str]) -> None:
+        """One ``/ptpnet/execution_status`` (``motion_status.status_values``)."""
+        from ptpnet_ros import motion_status as ms
+
+        if self._sent_at is None:
+            return
+        state = values.get("state")
+        if state == ms.ACCEPTED:
+            self.counts["accepted"] += 1
+            self._answered = True
+        elif state in ms.FINAL_STATES:
+            self._sent_at = None
+            if state == ms.REFUSED:
+                self.counts["refused"] += 1
+                self.counts["first_refusal"] = (self.counts["first_refusal"]
+                                                or values.get("reason", ""))
+            elif state == ms.ABORTED:
+                self.counts["aborted"] += 1
+            value = ms.float_value(values, "first_setpoint_latency_ms")
+            if state != ms.REFUSED and math.isfinite(value):
+                self.first_setpoint_ms.append(value)
 
 
 def run_bench(args: argparse.Namespace, progress=None) -> dict:
@@ -123,10 +176,8 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     robot_at: dict[int, int] = {}
     ingest_at: dict[int, int] = {}
     segmented_at: dict[int, int] = {}
-    first_setpoint: list[float] = []
-    sent = {"attempts": 0, "accepted": 0, "refused": 0, "aborted": 0, "first_refusal": ""}
+    probe = ExecutionProbe()
     latest: list = []
-    idle = [True]
     measured: list[int] = []
     try:
         for name in BENCH_NODES:
@@ -156,20 +207,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
             latest[:] = [msg]
 
         def on_status(msg) -> None:
-            values = ms.status_values(msg)
-            state = values.get("state")
-            if state == ms.ACCEPTED:
-                sent["accepted"] += 1
-            elif state in ms.FINAL_STATES:
-                idle[0] = True
-                if state == ms.REFUSED:
-                    sent["refused"] += 1
-                    sent["first_refusal"] = sent["first_refusal"] or values.get("reason", "")
-                elif state == ms.ABORTED:
-                    sent["aborted"] += 1
-                value = ms.float_value(values, "first_setpoint_latency_ms")
-                if state != ms.REFUSED and math.isfinite(value):
-                    first_setpoint.append(value)
+            probe.on_status(ms.status_values(msg))
 
         node.create_subscription(CameraInfo, "/camera/camera/color/camera_info", on_frame,
                                  qos.CAMERA_SUBSCRIPTION)
@@ -205,9 +243,9 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
             if time.monotonic() > deadline:
                 procs.check_alive()
                 raise CellError(f"only {len(frames)} of {need} camera frames arrived in time")
-            if idle[0] and latest and execute.get_subscription_count() > 0:
-                idle[0] = False
-                sent["attempts"] += 1
+            if latest and execute.get_subscription_count() > 0 \
+                    and probe.due(time.monotonic()):
+                probe.sent(time.monotonic())
                 execute.publish(latest[0])
             executor.spin_once(timeout_sec=0.05)
         measured = sorted(frames)[:need]
@@ -219,7 +257,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         # execution outlasts the measured frames (seconds of arm motion): let the one in flight
         # finish (bounded), or the figure would never have a sample.
         settle = time.monotonic() + EXECUTION_WAIT_S
-        while not idle[0] and time.monotonic() < settle:
+        while not probe.due(time.monotonic()) and time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
     finally:
         if executor is not None:
@@ -247,8 +285,8 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         "image_to_robot_ms": stats(image_to_robot),
         "latency_trend": _trend(image_to_trajectory),
         "stages_ms": _stages(out, ingest_at, segmented_at, trajectory_at),
-        "first_setpoint_ms": stats(first_setpoint),
-        "executions": sent,
+        "first_setpoint_ms": stats(probe.first_setpoint_ms),
+        "executions": probe.counts,
         "shutdown": shutdown,
         "shutdown_clean": all(s["returncode"] == 0 and s["signal"] in (None, "SIGINT")
                               for s in shutdown.values()),

@@ -155,6 +155,30 @@ def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
             os.kill(int(pid), 0)
 
 
+def test_latency_bench_resends_a_command_the_streamer_never_answered():
+    from ptpnet_ros import motion_status as ms
+    from ptpnet_ros.latency_bench import ExecutionProbe
+
+    probe = ExecutionProbe(accept_wait_s=2.0)
+    assert probe.due(0.0)
+    probe.sent(0.0)
+    assert not probe.due(1.9)                      # still waiting for an answer
+    assert probe.due(2.1)                          # lost: the next trajectory may go
+    assert probe.counts["unanswered"] == 1
+    probe.sent(2.2)
+    probe.on_status({"state": ms.ACCEPTED})
+    assert not probe.due(60.0)                     # accepted: executing for as long as it takes
+    probe.on_status({"state": ms.DONE, "first_setpoint_latency_ms": "131.5"})
+    assert probe.due(60.1) and probe.first_setpoint_ms == [131.5]
+    probe.sent(61.0)
+    probe.on_status({"state": ms.REFUSED, "reason": "IK failed: out of reach"})
+    probe.on_status({"state": ms.REFUSED, "reason": "a status nobody asked for"})
+    assert probe.due(61.1)
+    assert probe.counts == {"attempts": 3, "accepted": 1, "refused": 1, "aborted": 0,
+                            "unanswered": 1, "first_refusal": "IK failed: out of reach"}
+    assert probe.first_setpoint_ms == [131.5]      # a refusal gives no setpoint figure
+
+
 def test_latency_bench_splits_the_chain_into_its_stages():
     from ptpnet_ros.latency_bench import _stages
 
