@@ -587,7 +587,8 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
         state the path was solved from) to the path's first point, when they differ; the hook
         path itself always starts and ends at rest.
     :returns: the setpoints, with ``max_deviation_m`` (FK of the path's setpoints against the
-        planned Cartesian path) within ``joint_path.max_dev_m``.
+        planned Cartesian path) within ``joint_path.max_dev_m`` less ``REFERENCE_SAG_M``, so
+        that the true deviation is within ``joint_path.max_dev_m``.
     :raises TimingError: on a bad rate or limits of the wrong size, a ruckig failure, setpoints
         outside the limits, or a deviation above the bound even rest-to-rest (the message gives
         the figure).
@@ -631,13 +632,18 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
     # Path-speed caps the repairs set on the points (inf: none).
     max_speed = np.full(len(points), np.inf)
     reference = _reference_paths(joint_path)
+    # The figure is measured on polylines within REFERENCE_SAG_M of the plan, so it may fall
+    # short of the true distance by that much: the setpoints are held that much inside the
+    # bound, which the true deviation then keeps (the cell once measured 5.002 mm against a
+    # 5 mm bound).
+    bound = max(joint_path.max_dev_m - REFERENCE_SAG_M, 0.5 * joint_path.max_dev_m)
 
     def worst_of(P: np.ndarray, seg_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-sample deviations on the path and the worst of each timed segment (inf where a
         sample leaves the position limits); samples of the transfer move do not count."""
         on_path = seg_of >= first
         deviation = _path_deviation(joint_path, P[on_path], timed_on[seg_of[on_path]],
-                                    reference, joint_path.max_dev_m)
+                                    reference, bound)
         outside = ((P[on_path] < limits.lower - slack) | (P[on_path] > limits.upper + slack)
                    ).any(axis=1)
         worst = np.zeros(len(segments))
@@ -647,13 +653,13 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
     times, P, Vs, As, starts, total, seg_of = _sample(segments, rate, phases)
     deviation, worst = worst_of(P, seg_of)
     for repair in range(MAX_REPAIR_ROUNDS + 1):
-        bad = np.flatnonzero(worst > joint_path.max_dev_m)
+        bad = np.flatnonzero(worst > bound)
         if not len(bad):
             if repair:
                 # The repairs were judged on each segment's own samples; judge the setpoints.
                 times, P, Vs, As, starts, total, seg_of = _sample(segments, rate, phases)
                 deviation, worst = worst_of(P, seg_of)
-                bad = np.flatnonzero(worst > joint_path.max_dev_m)
+                bad = np.flatnonzero(worst > bound)
             if not len(bad):
                 _check_limits(Vs, As, limits)
                 for array in (times, P, Vs, As):

@@ -213,7 +213,23 @@ def test_the_deviation_figure_is_that_of_the_whole_hook_from_the_plan(robot):
                                      .min(axis=1).max()))
         assert timed.max_deviation_m >= truth - REFERENCE_SAG_M - 1e-6
         assert timed.max_deviation_m <= truth + 0.5e-3
-        assert timed.max_deviation_m <= 0.005
+        assert timed.max_deviation_m <= 0.005 - REFERENCE_SAG_M
+        assert truth <= 0.005
+
+
+def test_a_repaired_path_keeps_the_bound_by_the_true_deviation_too(robot):
+    """The figure may fall REFERENCE_SAG_M short of the true deviation (above), so the repairs
+    hold it that much inside the bound. With a 2 mm bound this placement's repair used to end
+    4 um inside the bound (1.996 mm), within the figure's own error of it (the cell measured
+    5.002 mm against 5 mm so)."""
+    from ptpnet_core.timing import REFERENCE_SAG_M
+
+    W = make_transform(rot_z(1.474594281211393), [0.48612560408283556, 0.034719428575256284,
+                                                  0.0]) @ pick_waypoints((0.0, 0.0, 0.0))
+    path = robot.solve_trajectory_ik(W, robot.home, max_dev_m=0.002)
+    timed = time_joint_path(path, robot.limits, RATE)
+    assert timed.repair_rounds >= 1
+    assert timed.max_deviation_m <= 0.002 - REFERENCE_SAG_M
 
 
 def test_the_last_repair_round_is_checked_and_a_failure_names_a_figure_beyond_the_bound(
