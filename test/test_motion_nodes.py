@@ -144,6 +144,14 @@ def robot():
 #: pause of 0.86 s between two joint states aborted a pick whose verdict the test was about.
 #: Staleness itself has its own tests, at 0.2 s.
 IN_PROCESS_STATE_TIMEOUT_S = 5.0
+#: The coordinator's allowed overrun of a whole motion in those tests. The streamer sends one
+#: setpoint a tick, and with four nodes' executors sharing one GIL the 125 Hz ticks come late:
+#: on 2026-12-24 a 3.92 s plan took 10.3 s here, every run, and the pick failed on the
+#: coordinator's 5 s margin before its verdict, which the test is about, came. Overruns have
+#: their own test (the stale-state abort); the cell runs each node in its own process.
+IN_PROCESS_EXECUTION_MARGIN_S = 120.0
+#: ... and the arm's fallback end of a motion without setpoints (10 s at 125 Hz).
+IN_PROCESS_MOTION_END_PERIODS = 1250
 
 
 def streamer(graph: Graph, **params) -> TrajectoryStreamer:
@@ -657,8 +665,10 @@ def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
     from ptpnet_core.judge import judge_pick, load_judge_config
 
     node = streamer(graph, joint_state_timeout_s=IN_PROCESS_STATE_TIMEOUT_S)
-    sim = arm(graph)
-    _, client = coordinator_client(graph)
+    # Setpoints stalled for over a second here (the arm then judged half a pick): it waits
+    # for the streamer's done instead.
+    sim = arm(graph, motion_end_periods=IN_PROCESS_MOTION_END_PERIODS)
+    _, client = coordinator_client(graph, execution_margin_s=IN_PROCESS_EXECUTION_MARGIN_S)
     probe = graph.probe
     reports = graph.record(DiagnosticStatus, "/pick_coordinator/report", qos.DIAGNOSTICS,
                            ms.status_values)
@@ -686,7 +696,7 @@ def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
         threading.Event().wait(0.01)
     camera = probe.create_timer(0.1, perceive)
     future, done = call(client)
-    assert done.wait(60.0)
+    assert done.wait(IN_PROCESS_EXECUTION_MARGIN_S + 60.0)
     camera.cancel()
     answer = future.result()
     report = reports.wait_for(lambda v: True, "a report")
