@@ -698,7 +698,7 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
         # The loop's next round checks these repairs (the last round only checks), on each
         # replanned segment's own samples, all in one deviation check. Checked together, a
         # sample may get an upper bound of its deviation where alone it got the exact figure,
-        # but only where that bound is within max_dev_m: which segments stray is the same.
+        # but only where that upper bound is within `bound`: which segments stray is the same.
         replanned = sorted({k for i in touched for k in (i - 1, i) if 0 <= k < len(segments)})
         owners, local_times = [], []
         for k in replanned:
@@ -718,7 +718,8 @@ def time_joint_path(joint_path: JointPath, limits: JointLimits, control_rate_hz:
     at_rest = all(not V[i].any() for k in bad.tolist() for i in (k, k + 1))
     raise TimingError(f"the timed hook path leaves the planned Cartesian path by "
                       f"{float(worst[bad].max()) * 1000:.2f} mm (bound "
-                      f"{joint_path.max_dev_m * 1000:.2f} mm) on segment(s) "
+                      f"{joint_path.max_dev_m * 1000:.2f} mm, held to {bound * 1000:.2f} mm "
+                      f"for the figure's error) on segment(s) "
                       f"{bad.tolist()} "
                       + ("even at rest there; densify the joint path" if at_rest else
                          f"after {MAX_REPAIR_ROUNDS} rounds of slowing down"))
