@@ -52,6 +52,8 @@ STAGES = (("image_to_trajectory", "image → trajectory"),
           ("judge", "judge"))
 #: Longest wait for the camera-frame trajectory once its robot-frame copy is here, seconds.
 CAMERA_COPY_WAIT_S = 2.0
+#: While pairing the two copies of a trajectory, how often both inboxes are looked at, seconds.
+CAMERA_PAIR_POLL_S = 0.01
 #: Messages kept per topic for the waiting call (a few seconds of trajectories at 30 Hz).
 INBOX_SIZE = 64
 #: While waiting for a trajectory, how often the rejections are looked at, seconds.
@@ -345,23 +347,34 @@ class PickCoordinator(Node):
         The two come from different processes, so under load the camera-frame copy may arrive
         here a little after the robot-frame one: it is waited for, up to
         ``CAMERA_COPY_WAIT_S``. A subscription that matched late misses the first copies
-        altogether; then the next robot-frame trajectory whose camera-frame copy was heard is
-        taken instead (the camera streams, so it is one frame later), so that the pick still
-        has its stage latencies. Without any, the first one is executed all the same.
+        altogether, and both subscriptions keep only the last message (``qos.LATCHED``), so
+        a busy node can also miss either copy of a later frame. So the earliest robot-frame
+        trajectory from this frame on whose camera-frame copy was also heard is taken (the
+        camera streams, so it is a frame or two later), and the pick still has its stage
+        latencies. Without any such pair, the first one is executed all the same.
         """
         stamp_ns = stamp_to_ns(trajectory.header.stamp)
-        camera = self._camera_trajectories.wait_for(
-            lambda m: stamp_to_ns(m.header.stamp) >= stamp_ns, CAMERA_COPY_WAIT_S)
-        if camera is None:
-            return arrival_ns, trajectory, None
-        camera_ns = stamp_to_ns(camera[1].header.stamp)
-        if camera_ns == stamp_ns:
-            return arrival_ns, trajectory, camera
-        later = self._robot_trajectories.wait_for(
-            lambda m: stamp_to_ns(m.header.stamp) == camera_ns, CAMERA_COPY_WAIT_S)
-        if later is None:
-            return arrival_ns, trajectory, None
-        return later[0], later[1], camera
+        deadline = time.monotonic() + CAMERA_COPY_WAIT_S
+        while True:
+            cameras = {stamp_to_ns(entry[1].header.stamp): entry
+                       for entry in self._camera_trajectories.matching(
+                           lambda m: stamp_to_ns(m.header.stamp) >= stamp_ns)}
+            if stamp_ns in cameras:
+                return arrival_ns, trajectory, cameras[stamp_ns]
+            heard = frozenset(cameras)
+            paired = self._robot_trajectories.matching(
+                lambda m, heard=heard: stamp_to_ns(m.header.stamp) in heard)
+            if paired:
+                later = min(paired, key=lambda entry: stamp_to_ns(entry[1].header.stamp))
+                return later[0], later[1], cameras[stamp_to_ns(later[1].header.stamp)]
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return arrival_ns, trajectory, None
+            # Either copy may come next, on either inbox: look again shortly.
+            self._camera_trajectories.wait_for(
+                lambda m, heard=heard: stamp_to_ns(m.header.stamp) >= stamp_ns
+                and stamp_to_ns(m.header.stamp) not in heard,
+                min(CAMERA_PAIR_POLL_S, remaining))
 
     @staticmethod
     def _stage_latencies(report: dict, stamp_ns: int, robot_arrival_ns: int,

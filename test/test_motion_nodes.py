@@ -617,10 +617,17 @@ def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
                        W[:, :3, 3])
 
 
-def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph):
+@pytest.mark.parametrize("robot_copies_missed", [(), (3, 4)],
+                         ids=["camera_copies_missed", "robot_copies_missed_too"])
+def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph,
+                                                                         robot_copies_missed):
     """A camera-frame subscription that matched late misses the copy of the first robot-frame
     trajectory (a fresh cell under load did this): the pick takes the next trajectory heard on
-    both topics, so its stage latencies are measured, rather than reporting none."""
+    both topics, so its stage latencies are measured, rather than reporting none. Both
+    subscriptions keep only the last message, so a busy coordinator can also miss the
+    robot-frame copy of the first frame whose camera-frame copy it heard (CI did this on
+    2026-12-24: the pick waited for that copy and reported no stage latencies); the next
+    frame heard on both is taken then."""
     _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
     probe = graph.probe
     camera_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
@@ -633,14 +640,18 @@ def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph):
     W = pick_waypoints()
     ticks = itertools.count()
     camera_stamps: list[int] = []
+    robot_stamps: list[int] = []
 
     def perceive() -> None:
         stamp = now_stamp(probe)
+        tick = next(ticks)
         # The first three robot-frame trajectories have no camera-frame copy heard.
-        if next(ticks) >= 3:
+        if tick >= 3:
             camera_stamps.append(stamp_to_ns(stamp))
             camera_pub.publish(matrices_to_pose_array(W, "camera_color_optical_frame", stamp))
-        robot_pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+        if tick not in robot_copies_missed:
+            robot_stamps.append(stamp_to_ns(stamp))
+            robot_pub.publish(matrices_to_pose_array(W, "base_link", stamp))
 
     future, done = call(client)
     camera = probe.create_timer(0.05, perceive)
@@ -654,6 +665,7 @@ def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph):
     runs = executed.items
     assert len(runs) == 1
     assert stamp_to_ns(runs[0].header.stamp) in camera_stamps
+    assert stamp_to_ns(runs[0].header.stamp) in robot_stamps
     assert ms.stamp_key(runs[0].header.stamp) == report["stamp"]
 
 
