@@ -359,8 +359,7 @@ class PickCoordinator(Node):
             cameras = {stamp_to_ns(entry[1].header.stamp): entry
                        for entry in self._camera_trajectories.matching(
                            lambda m: stamp_to_ns(m.header.stamp) >= stamp_ns)}
-            if stamp_ns in cameras:
-                return arrival_ns, trajectory, cameras[stamp_ns]
+            # The given trajectory is in its inbox too: with its copy heard, it is the pair.
             heard = frozenset(cameras)
             paired = self._robot_trajectories.matching(
                 lambda m, heard=heard: stamp_to_ns(m.header.stamp) in heard)

@@ -148,8 +148,8 @@ IN_PROCESS_STATE_TIMEOUT_S = 5.0
 #: setpoint a tick, and with four nodes' executors sharing one GIL the 125 Hz ticks come late:
 #: on 2026-12-24, in one working tree (not in a fresh clone), a 3.92 s plan took 10 to 60 s,
 #: and the pick failed on the coordinator's 5 s margin before its verdict, which the test is
-#: about, came. Overruns have
-#: their own test (the stale-state abort); the cell runs each node in its own process.
+#: about, came. Overruns have their own test (the stale-state abort); the cell runs each
+#: node in its own process.
 IN_PROCESS_EXECUTION_MARGIN_S = 120.0
 #: ... and the arm's fallback end of a motion without setpoints (10 s at 125 Hz).
 IN_PROCESS_MOTION_END_PERIODS = 1250
