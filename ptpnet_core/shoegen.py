@@ -36,7 +36,7 @@ S: ``opening_x_min_m``, ``opening_x_max_m``, ``opening_half_width_m``, ``opening
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from types import MappingProxyType
 
 import numpy as np
@@ -357,19 +357,72 @@ def sample_params(family: str, rng: np.random.Generator) -> ShoeParams:
     return ShoeParams(**values)
 
 
-def make_shoe(family: str, seed: int) -> Shoe:
-    """The procedural shoe ``f"{family}_{seed:03d}"``: the same (family, seed) always gives the
-    same shoe, different seeds different ones.
+# Varied shoes (``make_shoe(..., varied=True)``, named ``<family>_v<seed>``): training data
+# beyond the families. Within one family the opening sits at nearly the same place behind the
+# heel and the insole at nearly the same height, so a network can place its goal from the
+# shoe's outline alone and never learn to find the opening: shown one with the opening moved
+# 3 cm forward, the shipped network moved its goal 1-4 mm; with the insole 15 mm higher, 4-7 mm
+# (docs/measurements.md, session 17). A varied shoe keeps its family's outline and draws where
+# its opening is and how high its insole stands from these wider ranges, so that those no longer
+# follow from the outline.
+VARIED_OPENING_SHIFT_FRAC = (-0.06, 0.12)
+"""Both ends of the opening move together by this fraction of the length (+: toward the toe)."""
+VARIED_OPENING_LENGTH_SCALE = (0.8, 1.3)
+"""The opening's length (``opening_x1_frac - opening_x0_frac``) is scaled by this."""
+VARIED_OPENING_WIDTH_SCALE = (0.8, 1.2)
+VARIED_INSOLE_RAISE_M = (-0.006, 0.025)
+"""Added to the heel height (and to the sole's thickness for a flat heel, so that the whole
+insole rises); both are clipped to the global limits."""
+_VARIED_TRIES = 50
+
+
+def _varied_params(family: str, base: ShoeParams, rng: np.random.Generator) -> ShoeParams:
+    """``base`` with its opening and insole redrawn from the varied ranges; draws until the
+    result is a valid shoe (the first valid draw, so a seed always gives the same shoe)."""
+
+    for _ in range(_VARIED_TRIES):
+        shift = rng.uniform(*VARIED_OPENING_SHIFT_FRAC)
+        scale = rng.uniform(*VARIED_OPENING_LENGTH_SCALE)
+        width = rng.uniform(*VARIED_OPENING_WIDTH_SCALE)
+        raise_m = rng.uniform(*VARIED_INSOLE_RAISE_M)
+        length = (base.opening_x1_frac - base.opening_x0_frac) * scale
+        x0 = float(np.clip(base.opening_x0_frac + shift, *_LIMITS["opening_x0_frac"]))
+        x1 = float(np.clip(x0 + max(length, 0.15), *_LIMITS["opening_x1_frac"]))
+        heel = float(np.clip(base.heel_height_m + raise_m, *_LIMITS["heel_height_m"]))
+        sole = base.sole_thickness_m
+        if base.heel_style == "flat":
+            sole = float(np.clip(sole + raise_m, *_LIMITS["sole_thickness_m"]))
+        try:
+            return replace(
+                base, opening_x0_frac=x0, opening_x1_frac=x1, heel_height_m=heel,
+                sole_thickness_m=sole,
+                opening_width_m=float(np.clip(base.opening_width_m * width,
+                                              *_LIMITS["opening_width_m"])))
+        except ConfigError:
+            continue
+    raise GeometryError(f"no valid varied {family} shoe in {_VARIED_TRIES} draws")
+
+
+def make_shoe(family: str, seed: int, varied: bool = False) -> Shoe:
+    """The procedural shoe ``f"{family}_{seed:03d}"`` (``f"{family}_v{seed:03d}"`` when
+    ``varied``): the same (family, seed, varied) always gives the same shoe, different seeds
+    different ones. A varied shoe has its family's outline with the opening and the insole drawn
+    from wider ranges (``VARIED_*``); it is made for training, the plain shoes are unchanged.
 
     :raises ConfigError: on an unknown family or a negative or non-integer seed.
     """
     _check_family(family)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"shoe seed must be a non-negative integer, got {seed!r}")
-    rng = np.random.default_rng([int(seed), FAMILIES.index(family)])
+    stream = [int(seed), FAMILIES.index(family)] + ([1] if varied else [])
+    rng = np.random.default_rng(stream)
     params = sample_params(family, rng)
-    shoe = shoe_from_params(family, params, f"{family}_{int(seed):03d}", rng=rng)
+    if varied:
+        params = _varied_params(family, params, rng)
+    name = f"{family}_{'v' if varied else ''}{int(seed):03d}"
+    shoe = shoe_from_params(family, params, name, rng=rng)
     shoe.params["seed"] = int(seed)
+    shoe.params["varied"] = bool(varied)
     return shoe
 
 

@@ -39,6 +39,9 @@ class SplitConfig:
     :param n_held_out_instances: test shoes of the training families.
     :param held_out_first_seed: first seed of those (above every training seed).
     :param n_held_out_family: test shoes of the held-out family (seeds 0, 1, …).
+    :param n_train_varied: more training shoes, varied ones (``<family>_v<seed>``, beyond the
+        paper: the training families' outlines with the opening and insole drawn from wider
+        ranges, ``shoegen.make_shoe``), dealt like ``train`` from seed 0.
     :param include_scans: add the real scans as the evaluation-only ``scans`` split.
     :raises ConfigError: naming the bad field.
     """
@@ -49,6 +52,7 @@ class SplitConfig:
     n_held_out_instances: int = 8
     held_out_first_seed: int = 100
     n_held_out_family: int = 4
+    n_train_varied: int = 0
     include_scans: bool = True
 
     def __post_init__(self) -> None:
@@ -66,7 +70,7 @@ class SplitConfig:
             raise ConfigError(f"splits.held_out_family {self.held_out_family!r} is also among "
                               f"train_families {list(families)}; a held-out family must not train")
         for name, low in (("n_train", 1), ("n_held_out_instances", 0), ("n_held_out_family", 0),
-                          ("held_out_first_seed", 0)):
+                          ("held_out_first_seed", 0), ("n_train_varied", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value \
                     <= _MAX_SEED:
@@ -118,10 +122,11 @@ class Splits:
         return [(split, shoe) for split in SPLIT_NAMES for shoe in getattr(self, split)]
 
 
-def _deal(families: Sequence[str], first_seed: int, count: int) -> list[str]:
+def _deal(families: Sequence[str], first_seed: int, count: int,
+          varied: bool = False) -> list[str]:
     """``count`` names dealt round-robin over ``families``: every family's ``first_seed``, then
     every family's next seed, …"""
-    return [generated_name(families[k % len(families)], first_seed + k // len(families))
+    return [generated_name(families[k % len(families)], first_seed + k // len(families), varied)
             for k in range(count)]
 
 
@@ -137,7 +142,8 @@ def make_splits(config: SplitConfig, scan_names: Sequence[str] | None = None) ->
 
         scan_names = available_scans()
     scans = tuple(sorted(scan_names))
-    train = _deal(config.train_families, 0, config.n_train)
+    train = _deal(config.train_families, 0, config.n_train) \
+        + _deal(config.train_families, 0, config.n_train_varied, varied=True)
     held_out = _deal(config.train_families, config.held_out_first_seed,
                      config.n_held_out_instances)
     family = [generated_name(config.held_out_family, s) for s in range(config.n_held_out_family)]

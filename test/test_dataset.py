@@ -49,6 +49,22 @@ def test_default_splits_follow_the_paper():
     assert make_splits(config, SCANS) == splits
 
 
+def test_varied_training_shoes_join_train_only():
+    base = load_dataset_config().splits
+    config = SplitConfig(**{**base.to_dict(), "n_train_varied": 7})
+    splits = make_splits(config, SCANS)
+    plain = make_splits(base, SCANS)
+    assert splits.train[:len(plain.train)] == plain.train
+    varied = splits.train[len(plain.train):]
+    assert varied == ("high_heel_v000", "pump_v000", "sneaker_v000", "boot_v000", "loafer_v000",
+                      "high_heel_v001", "pump_v001")
+    assert all(parse_generated_name(n).varied for n in varied)
+    for split in ("held_out_instances", "held_out_family", "scans"):
+        assert getattr(splits, split) == getattr(plain, split)
+    with pytest.raises(ConfigError, match="n_train_varied"):
+        SplitConfig(**{**base.to_dict(), "n_train_varied": -1})
+
+
 def test_splits_are_deterministic_and_by_instance_for_many_configs():
     rng = np.random.default_rng(0)
     families = ("high_heel", "pump", "sneaker", "boot", "loafer", "oxford")

@@ -36,6 +36,16 @@ def shoes():
 
 
 ALL = [pytest.param(f, s, id=f"{f}_{s:03d}") for f in FAMILIES for s in SEEDS]
+VARIED_SEEDS = (0, 1)
+
+
+@pytest.fixture(scope="module")
+def varied_shoes():
+    """The varied training shoes (``make_shoe(..., varied=True)``) at VARIED_SEEDS."""
+    return {(f, s): make_shoe(f, s, varied=True) for f in FAMILIES for s in VARIED_SEEDS}
+
+
+VARIED = [pytest.param(f, s, id=f"{f}_v{s:03d}") for f in FAMILIES for s in VARIED_SEEDS]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -264,7 +274,7 @@ def test_params_are_plain_yaml_data(shoes, family, seed):
     p = shoe.params
     for key in ("opening_x_min_m", "opening_x_max_m", "insole_z_m", "collar_z_m", "seed"):
         assert key in p
-    assert all(type(v) in (float, int, str) for v in p.values()), p
+    assert all(type(v) in (float, int, str, bool) for v in p.values()), p
     assert yaml.safe_load(yaml.safe_dump(p)) == p
     assert p["collar_z_min_m"] <= p["collar_z_m"] <= p["collar_z_max_m"]
     assert p["opening_x_min_m"] < p["opening_x_max_m"]
@@ -395,3 +405,64 @@ def test_shoe_from_params_rebuilds_a_sampled_shoe(shoes):
     np.testing.assert_array_equal(rebuilt.mesh.vertices, shoe.mesh.vertices)
     np.testing.assert_array_equal(rebuilt.goal.position, shoe.goal.position)
     assert rebuilt.name == "copy" and rebuilt.family == "loafer"
+
+
+# ----------------------------------------------------------------------------------------------
+# Varied shoes: the family's outline, the opening and insole drawn from wider ranges
+
+
+@pytest.mark.parametrize(("family", "seed"), VARIED)
+def test_varied_shoe_is_a_pickable_shoe(varied_shoes, family, seed):
+    # What makes a shoe a training shoe holds for the varied ones too: a closed surface, the
+    # goal in the cavity above the insole under an opening the hook can go down through.
+    shoe = varied_shoes[family, seed]
+    assert shoe.name == f"{family}_v{seed:03d}" and shoe.params["varied"] is True
+    assert shoe.mesh.is_watertight() and shoe.mesh.volume() > 50e-6
+    p = shoe.params
+    g = shoe.goal.position
+    assert g[2] == pytest.approx(p["insole_z_m"] + GOAL_ABOVE_INSOLE_M)
+    assert p["opening_x_min_m"] < g[0] < p["opening_x_max_m"]
+    top = p["collar_z_max_m"] + 0.05
+    assert _segment_hits(shoe.mesh, np.array([g[0], g[1], top]),
+                         np.array([g[0], g[1], p["insole_z_m"] + 0.003])) == 0
+    assert _segment_hits(shoe.mesh, g, g + 0.03 * shoe.goal.finger_direction) == 0
+    assert _inside(shoe.mesh, (g - [0.0, 0.0, GOAL_ABOVE_INSOLE_M + 0.004])[None])[0]
+
+
+def test_varied_shoes_move_the_goal_where_the_families_do_not():
+    # The point of a varied shoe: its goal's place behind the heel and its height no longer
+    # follow from the family. Over 12 seeds each, the varied shoes of a family spread the goal
+    # along the shoe and in height at least twice as far as the plain ones.
+    def goal_offsets(shoe):
+        lo, _ = shoe.mesh.bounds()
+        return shoe.goal.position[0] - lo[0], shoe.goal.position[2]
+
+    for family in ("sneaker", "pump", "boot"):
+        plain = np.array([goal_offsets(make_shoe(family, s)) for s in range(12)])
+        varied = np.array([goal_offsets(make_shoe(family, s, varied=True)) for s in range(12)])
+        spread_plain = np.ptp(plain, axis=0)
+        spread_varied = np.ptp(varied, axis=0)
+        assert np.all(spread_varied > 2 * spread_plain), (family, spread_plain, spread_varied)
+
+
+def test_varied_and_plain_shoes_are_distinct_and_reproducible(shoes, varied_shoes):
+    again = make_shoe("pump", 1, varied=True)
+    first = varied_shoes["pump", 1]
+    np.testing.assert_array_equal(again.mesh.vertices, first.mesh.vertices)
+    assert again.params == first.params
+    # A plain shoe is not changed by the varied one of its seed existing, and differs from it.
+    plain = shoes["pump", 1]
+    assert plain.name == "pump_001" and plain.params["varied"] is False
+    assert plain.params["length_m"] != first.params["length_m"]
+
+
+def test_varied_names_resolve_through_the_catalogue():
+    from ptpnet_core.catalog import generated_name, parse_generated_name, resolve_shoe
+
+    assert generated_name("boot", 4, varied=True) == "boot_v004"
+    assert parse_generated_name("boot_v004") == ("boot", 4, True)
+    assert parse_generated_name("boot_004") == ("boot", 4, False)
+    assert parse_generated_name("boot_x004") is None
+    shoe = resolve_shoe("loafer_v002")
+    np.testing.assert_array_equal(shoe.mesh.vertices,
+                                  make_shoe("loafer", 2, varied=True).mesh.vertices)
