@@ -731,8 +731,16 @@ class _Run:
         from ptpnet_core.evaluate import model_path
 
         ckpt = load_checkpoint(model_path(path, self.config.kind), kind=self.config.kind)
+        state = ckpt["state_dict"]
+        if self.config.kind == "ptpnet" and self.config.model.readout == "moments" \
+                and getattr(ckpt["config"], "readout", None) == "avg":
+            # Continued with the moments readout: the same function to start from.
+            from ptpnet_core.models.densenet import expand_readout
+
+            for prefix in ("gray_stream.", "depth_stream."):
+                state = expand_readout(state, prefix)
         try:
-            self.model.load_state_dict(ckpt["state_dict"])
+            self.model.load_state_dict(state)
         except RuntimeError as exc:
             first = str(exc).strip().splitlines()[:2]
             raise ConfigError(f"train.init_from {path}: its weights do not fit the model "

@@ -150,6 +150,44 @@ def test_config_dict_round_trip():
         PtPNetConfig.from_dict({**PtPNetConfig().to_dict(), "colour": 3})
 
 
+def test_spatial_moments_say_where_a_feature_fires():
+    from ptpnet_core.models.densenet import spatial_moments
+
+    x = torch.zeros(1, 2, 6, 8)
+    x[0, 0, 1, 7] = 4.0      # channel 0 fires at the top right
+    x[0, 1, 5, 0] = 4.0      # channel 1 at the bottom left
+    m = spatial_moments(x)[0]
+    # mean, x-weighted and y-weighted means per channel, x and y in [-1, 1] across the map.
+    torch.testing.assert_close(m[:2], torch.tensor([4 / 48, 4 / 48]))
+    torch.testing.assert_close(m[2:4], torch.tensor([4 / 48, -4 / 48]))
+    torch.testing.assert_close(m[4:6], torch.tensor([-0.6 * 4 / 48, 4 / 48]))
+    # Average pooling cannot tell the two apart once the channels are swapped; moments can.
+    assert not torch.allclose(spatial_moments(x.flip(1)), spatial_moments(x))
+    with pytest.raises(ConfigError, match="readout"):
+        PtPNetConfig.compact(readout="max")
+
+
+def test_widened_readout_computes_what_the_average_pooled_net_did():
+    from ptpnet_core.models.densenet import expand_readout
+
+    torch.manual_seed(0)
+    avg = PtPNet(PtPNetConfig.compact_crop(hidden=(16, 16))).eval()
+    moments = PtPNet(PtPNetConfig.compact_crop(hidden=(16, 16), readout="moments")).eval()
+    state = avg.state_dict()
+    for prefix in ("gray_stream.", "depth_stream."):
+        state = expand_readout(state, prefix)
+    moments.load_state_dict(state)
+    gray, depth, anchor = torch.rand(3, 1, 96, 96), torch.rand(3, 1, 96, 96), torch.rand(3, 3)
+    with torch.no_grad():
+        torch.testing.assert_close(moments(gray, depth, anchor), avg(gray, depth, anchor),
+                                   atol=1e-6, rtol=0)
+    # The moments' weights are there to learn: a gradient reaches them.
+    moments.train()
+    moments(gray, depth, anchor).square().sum().backward()
+    width = moments.gray_stream.num_features
+    assert moments.gray_stream.classifier.weight.grad[:, width:].abs().sum() > 0
+
+
 def test_compact_default_is_the_documented_backbone():
     config = PtPNetConfig.compact()
     assert config.backbone == "compact" and config.input_size == (96, 128)

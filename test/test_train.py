@@ -176,6 +176,28 @@ def test_init_from_starts_from_another_runs_weights(dataset_root, tmp_path):
                       max_steps=1, init_from=str(first)), tmp_path / "wrong")
 
 
+def test_an_average_pooled_ptpnet_continues_with_the_moments_readout(dataset_root, tmp_path):
+    # init_from widens the average-pooled weights to the moments readout: with a vanishing
+    # learning rate the continued network predicts what the first one did.
+    first = tmp_path / "first"
+    train(_config(dataset_root, max_steps=2, val_every_steps=100, model=TINY_CROP), first)
+    second = tmp_path / "second"
+    train(_config(dataset_root, max_steps=1, lr=1e-12, val_every_steps=100,
+                  model=replace(TINY_CROP, readout="moments"), init_from=str(first)), second)
+    old = build_model(load_checkpoint(first / "latest.pt", kind="ptpnet")).eval()
+    new_ckpt = load_checkpoint(second / "latest.pt", kind="ptpnet")
+    assert new_ckpt["config"].readout == "moments"
+    new = build_model(new_ckpt).eval()
+    # Batch-norm statistics moved in the second run's one step: use the first run's.
+    buffers = {k: v for k, v in old.state_dict().items() if "running" in k or "batches" in k}
+    new.load_state_dict({**new.state_dict(), **buffers})
+    size = TINY_CROP.input_size
+    gray, depth, anchor = torch.rand(2, 1, *size), torch.rand(2, 1, *size), torch.rand(2, 3)
+    with torch.no_grad():
+        torch.testing.assert_close(new(gray, depth, anchor), old(gray, depth, anchor),
+                                   atol=1e-5, rtol=0)
+
+
 def test_unet_overfits_one_batch(dataset_root, tmp_path):
     summary = train(_config(dataset_root, "unet", max_steps=40, lr=1e-2, val_every_steps=100),
                     tmp_path)

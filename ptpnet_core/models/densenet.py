@@ -7,6 +7,13 @@ channels (compression 0.5) with BN-ReLU-Conv1×1 and halves the resolution with 
 pooling. After the last block: BN, ReLU, global average pooling and one linear layer to
 ``out_features`` (1000 in the paper). The module layout and names follow torchvision's, so a
 ``densenet169(3, 1000)`` has exactly its 14,149,480 parameters.
+
+Beyond the paper, ``readout="moments"`` also gives the linear layer, for every channel of the
+last map, the mean of the map weighted by each pixel's x and by its y coordinate (in [-1, 1]
+across the map): where a feature fires, which global average pooling throws away. A network
+that must place a hook relative to a shoe's opening needs it (``ptpnet_core.probe``).
+``expand_readout`` turns an average-pooled layer's weights into a moments layer that computes
+the same function, so a trained network can be continued with it.
 """
 
 from __future__ import annotations
@@ -120,16 +127,50 @@ class Transition(nn.Sequential):
         self.pool = nn.AvgPool2d(2, stride=2)
 
 
+READOUTS = ("avg", "moments")
+"""How the last feature map becomes the linear layer's input: global average pooling (C numbers),
+or that and the x- and y-weighted means (3C numbers, see the module docstring)."""
+
+
+def spatial_moments(x: torch.Tensor) -> torch.Tensor:
+    """``(B, C, H, W)`` → ``(B, 3C)``: per channel the mean, and the means weighted by the
+    pixel centres' x and y, each running from -1 to 1 across the map (0 for a single pixel)."""
+    _, _, h, w = x.shape
+    ys = torch.linspace(-1.0, 1.0, h, dtype=x.dtype, device=x.device) if h > 1 else \
+        torch.zeros(1, dtype=x.dtype, device=x.device)
+    xs = torch.linspace(-1.0, 1.0, w, dtype=x.dtype, device=x.device) if w > 1 else \
+        torch.zeros(1, dtype=x.dtype, device=x.device)
+    mean = x.mean(dim=(2, 3))
+    mx = (x.mean(dim=2) * xs).mean(dim=2)
+    my = (x.mean(dim=3) * ys).mean(dim=2)
+    return torch.cat([mean, mx, my], dim=1)
+
+
+def expand_readout(state_dict: dict, prefix: str) -> dict:
+    """A copy of ``state_dict`` whose ``{prefix}classifier.weight`` (out, C), trained on average
+    pooling, is widened to (out, 3C) for ``readout="moments"`` with zeros on the moments: the
+    network computes exactly what it did, and training can then use where features fire."""
+    out = dict(state_dict)
+    key = f"{prefix}classifier.weight"
+    weight = out[key]
+    out[key] = torch.cat([weight, torch.zeros_like(weight), torch.zeros_like(weight)], dim=1)
+    return out
+
+
 class DenseNet(nn.Module):
     """A DenseNet classifier/feature extractor.
 
     Input ``(B, in_channels, H, W)`` → output ``(B, out_features)``; any H, W at least
-    ``spec.reduction`` work (global average pooling at the end).
+    ``spec.reduction`` work (global average pooling at the end, or ``spatial_moments`` with
+    ``readout="moments"``).
     """
 
     def __init__(self, spec: DenseNetSpec, in_channels: int = 3,
-                 out_features: int = 1000) -> None:
+                 out_features: int = 1000, readout: str = "avg") -> None:
         super().__init__()
+        if readout not in READOUTS:
+            raise ConfigError(f"readout must be one of {list(READOUTS)}, got {readout!r}")
+        self.readout = readout
         if not isinstance(in_channels, int) or in_channels < 1:
             raise ConfigError(f"in_channels must be a positive integer, got {in_channels!r}")
         if not isinstance(out_features, int) or out_features < 1:
@@ -155,7 +196,7 @@ class DenseNet(nn.Module):
                 channels = out
         self.features.add_module("norm5", nn.BatchNorm2d(channels))
         self.num_features = channels
-        self.classifier = nn.Linear(channels, out_features)
+        self.classifier = nn.Linear(channels * (3 if readout == "moments" else 1), out_features)
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -172,6 +213,8 @@ class DenseNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, in_channels, H, W)`` → ``(B, out_features)``."""
         x = nn.functional.relu(self.features(x), inplace=True)
+        if self.readout == "moments":
+            return self.classifier(spatial_moments(x))
         x = torch.flatten(nn.functional.adaptive_avg_pool2d(x, 1), 1)
         return self.classifier(x)
 

@@ -30,7 +30,14 @@ import torch
 from torch import nn
 
 from ptpnet_core.errors import ConfigError
-from ptpnet_core.models.densenet import COMPACT, DENSENET169, DenseNet, DenseNetSpec
+from ptpnet_core.models.densenet import (
+    COMPACT,
+    DENSENET169,
+    READOUTS,
+    DenseNet,
+    DenseNetSpec,
+    expand_readout,
+)
 from ptpnet_core.preprocess import (
     DEPTH_DIVISOR_M,
     GRAY_DIVISOR,
@@ -98,6 +105,9 @@ class PtPNetConfig:
     :param crop_m: ``"shoe_crop"``: side of the crop square, metres at the anchor's depth.
     :param depth_range_m: ``"shoe_crop"``: depth offset from the anchor that moves the depth
         input by 1.
+    :param readout: how each stream's last feature map is read, ``densenet.READOUTS``:
+        ``"avg"`` (global average pooling, the paper's) or ``"moments"`` (beyond the paper:
+        also where each feature fires).
     """
 
     backbone: str = "densenet169"
@@ -110,6 +120,7 @@ class PtPNetConfig:
     input_mode: str = "full"
     crop_m: float = 0.4
     depth_range_m: float = 0.25
+    readout: str = "avg"
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -142,6 +153,9 @@ class PtPNetConfig:
                               f"{self.input_mode!r}")
         _positive_float(name, "crop_m", self.crop_m)
         _positive_float(name, "depth_range_m", self.depth_range_m)
+        if self.readout not in READOUTS:
+            raise ConfigError(f"{name}.readout must be one of {list(READOUTS)}, got "
+                              f"{self.readout!r}")
 
     @classmethod
     def compact(cls, **overrides) -> PtPNetConfig:
@@ -194,8 +208,10 @@ class PtPNet(nn.Module):
         self.config = config
         spec = BACKBONES[config.backbone]
         # Two instances, not one used twice: the paper's streams do not share weights.
-        self.gray_stream = DenseNet(spec, in_channels=1, out_features=config.features)
-        self.depth_stream = DenseNet(spec, in_channels=1, out_features=config.features)
+        self.gray_stream = DenseNet(spec, in_channels=1, out_features=config.features,
+                                    readout=config.readout)
+        self.depth_stream = DenseNet(spec, in_channels=1, out_features=config.features,
+                                     readout=config.readout)
         layers: list[nn.Module] = []
         width = 2 * config.features + (3 if config.anchored else 0)
         for h in config.hidden:
