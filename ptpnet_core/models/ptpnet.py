@@ -36,7 +36,6 @@ from ptpnet_core.models.densenet import (
     READOUTS,
     DenseNet,
     DenseNetSpec,
-    expand_readout,
 )
 from ptpnet_core.preprocess import (
     DEPTH_DIVISOR_M,
