@@ -360,11 +360,11 @@ def sample_params(family: str, rng: np.random.Generator) -> ShoeParams:
 # Varied shoes (``make_shoe(..., varied=True)``, named ``<family>_v<seed>``): training data
 # beyond the families. Within one family the opening sits at nearly the same place behind the
 # heel and the insole at nearly the same height, so a network can place its goal from the
-# shoe's outline alone and never learn to find the opening: shown one with the opening moved
-# 3 cm forward, the shipped network moved its goal 1-4 mm; with the insole 15 mm higher, 4-7 mm
-# (docs/measurements.md, session 17). A varied shoe keeps its family's outline and draws where
-# its opening is and how high its insole stands from these wider ranges, so that those no longer
-# follow from the outline.
+# shoe's outline alone and never learn to find the opening: the shipped network's goal follows
+# an opening moved 17-30 mm toward the toe 0.03 of the way, and an insole raised 15 mm 0.60 of
+# the way (``ptpnet_core.probe``; docs/measurements.md, session 17). A varied shoe keeps its
+# family's outline and draws where its opening is and how high its insole stands from these
+# wider ranges, so that those no longer follow from the outline.
 VARIED_OPENING_SHIFT_FRAC = (-0.06, 0.12)
 """Both ends of the opening move together by this fraction of the length (+: toward the toe)."""
 VARIED_OPENING_LENGTH_SCALE = (0.8, 1.3)
@@ -379,7 +379,6 @@ _VARIED_TRIES = 50
 def _varied_params(family: str, base: ShoeParams, rng: np.random.Generator) -> ShoeParams:
     """``base`` with its opening and insole redrawn from the varied ranges; draws until the
     result is a valid shoe (the first valid draw, so a seed always gives the same shoe)."""
-
     for _ in range(_VARIED_TRIES):
         shift = rng.uniform(*VARIED_OPENING_SHIFT_FRAC)
         scale = rng.uniform(*VARIED_OPENING_LENGTH_SCALE)
