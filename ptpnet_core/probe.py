@@ -8,8 +8,9 @@ insole is elsewhere (the real scans). This probe moves them and measures how far
 goal follows:
 
 1. for each shoe, the same shape twice more: the opening moved ``opening_shift_m`` toward the
-   toe, and the insole raised ``insole_raise_m`` (``shoegen`` parameters; the annotated goal
-   moves with them, by construction);
+   toe, and the insole raised ``insole_raise_m`` (``shoegen.move_opening_and_insole``, as the
+   varied training shoes are made; the annotated goal moves with them, by construction, and
+   the move actually made is measured from the goals, not assumed);
 2. each of the three shoes at the same ``n`` random placements (``evaluate.trial_frame``),
    rendered, the rendered mask given to the network;
 3. the predicted goal (waypoint ``GOAL_INDEX``) brought into the shoe frame; its mean shift
@@ -24,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 
 import numpy as np
 
@@ -34,29 +34,6 @@ from ptpnet_core.errors import ConfigError, PtpnetError
 GOAL_INDEX = 7
 """The goal waypoint of the 9 (the last one is the lift)."""
 DEFAULT_SHOES = ("sneaker_100", "pump_100", "boot_100", "loafer_100", "oxford_000")
-
-
-def _moved(params, opening_shift_m: float, insole_raise_m: float):
-    """``params`` with the opening moved and the insole raised, clipped to the generator's
-    limits (the move actually made is measured from the goals, not assumed)."""
-    from ptpnet_core.shoegen import _LIMITS
-
-    def clip(name, value):
-        return float(np.clip(value, *_LIMITS[name]))
-
-    out = params
-    if opening_shift_m:
-        shift = opening_shift_m / params.length_m
-        out = replace(out, opening_x0_frac=clip("opening_x0_frac", params.opening_x0_frac + shift),
-                      opening_x1_frac=clip("opening_x1_frac", params.opening_x1_frac + shift))
-    if insole_raise_m:
-        sole = params.sole_thickness_m
-        if params.heel_style == "flat":
-            sole = clip("sole_thickness_m", sole + insole_raise_m)
-        out = replace(out, heel_height_m=clip("heel_height_m",
-                                              params.heel_height_m + insole_raise_m),
-                      sole_thickness_m=sole)
-    return out
 
 
 def _predicted_goals(predictor, shoe, n: int, seed: int, config, setup) -> np.ndarray:
@@ -84,13 +61,12 @@ def goal_follow(predictor, shoe_names=DEFAULT_SHOES, n: int = 8, seed: int = 0,
     """
     from ptpnet_core.catalog import parse_generated_name
     from ptpnet_core.evaluate import load_eval_config, load_setup
-    from ptpnet_core.shoegen import ShoeParams, make_shoe, shoe_from_params
+    from ptpnet_core.shoegen import make_shoe, move_opening_and_insole, params_of, shoe_from_params
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ConfigError(f"n must be an integer >= 1 placements, got {n!r}")
     config = load_eval_config() if config is None else config
     setup = load_setup(config)
-    fields = [f for f in ShoeParams.__dataclass_fields__]
     per_shoe = {}
     for name in shoe_names:
         parsed = parse_generated_name(name)
@@ -98,12 +74,13 @@ def goal_follow(predictor, shoe_names=DEFAULT_SHOES, n: int = 8, seed: int = 0,
             raise ConfigError(f"the probe moves a plain generated shoe's opening; {name!r} is not "
                               "one (<family>_<seed>)")
         base = make_shoe(parsed.family, parsed.seed)
-        params = ShoeParams(**{k: base.params[k] for k in fields})
+        params = params_of(base)
         base_goals = _predicted_goals(predictor, base, n, seed, config, setup)
         row = {}
         for what, axis, moved in (
-                ("opening", 0, _moved(params, opening_shift_m, 0.0)),
-                ("insole", 2, _moved(params, 0.0, insole_raise_m))):
+                ("opening", 0, move_opening_and_insole(
+                    params, shift_frac=opening_shift_m / params.length_m)),
+                ("insole", 2, move_opening_and_insole(params, insole_raise_m=insole_raise_m))):
             shoe = shoe_from_params(parsed.family, moved, f"{name}_{what}_moved")
             true = float(shoe.goal.position[axis] - base.goal.position[axis])
             predicted = float((_predicted_goals(predictor, shoe, n, seed, config, setup)

@@ -376,6 +376,36 @@ insole rises); both are clipped to the global limits."""
 _VARIED_TRIES = 50
 
 
+def params_of(shoe: Shoe) -> ShoeParams:
+    """The ``ShoeParams`` a generated shoe was built from (its ``params`` less the figures
+    measured from the construction), for ``shoe_from_params`` to rebuild or change it."""
+    return ShoeParams(**{f.name: shoe.params[f.name] for f in fields(ShoeParams)})
+
+
+def move_opening_and_insole(params: ShoeParams, shift_frac: float = 0.0,
+                            length_scale: float = 1.0, width_scale: float = 1.0,
+                            insole_raise_m: float = 0.0) -> ShoeParams:
+    """``params`` with the opening moved by ``shift_frac`` of the length (+: toward the toe),
+    its length and width scaled, and the insole raised by ``insole_raise_m`` (the heel, and for
+    a flat heel the sole under the forefoot too, so that the whole insole rises). Each value is
+    clipped to the global limits; the opening keeps at least the 0.15 length ``ShoeParams``
+    asks for.
+
+    :raises ConfigError: if the result is not a valid shoe, naming the field.
+    """
+    length = (params.opening_x1_frac - params.opening_x0_frac) * length_scale
+    x0 = float(np.clip(params.opening_x0_frac + shift_frac, *_LIMITS["opening_x0_frac"]))
+    x1 = float(np.clip(x0 + max(length, 0.15), *_LIMITS["opening_x1_frac"]))
+    heel = float(np.clip(params.heel_height_m + insole_raise_m, *_LIMITS["heel_height_m"]))
+    sole = params.sole_thickness_m
+    if params.heel_style == "flat":
+        sole = float(np.clip(sole + insole_raise_m, *_LIMITS["sole_thickness_m"]))
+    return replace(params, opening_x0_frac=x0, opening_x1_frac=x1, heel_height_m=heel,
+                   sole_thickness_m=sole,
+                   opening_width_m=float(np.clip(params.opening_width_m * width_scale,
+                                                 *_LIMITS["opening_width_m"])))
+
+
 def _varied_params(family: str, base: ShoeParams, rng: np.random.Generator) -> ShoeParams:
     """``base`` with its opening and insole redrawn from the varied ranges; draws until the
     result is a valid shoe (the first valid draw, so a seed always gives the same shoe)."""
@@ -384,19 +414,8 @@ def _varied_params(family: str, base: ShoeParams, rng: np.random.Generator) -> S
         scale = rng.uniform(*VARIED_OPENING_LENGTH_SCALE)
         width = rng.uniform(*VARIED_OPENING_WIDTH_SCALE)
         raise_m = rng.uniform(*VARIED_INSOLE_RAISE_M)
-        length = (base.opening_x1_frac - base.opening_x0_frac) * scale
-        x0 = float(np.clip(base.opening_x0_frac + shift, *_LIMITS["opening_x0_frac"]))
-        x1 = float(np.clip(x0 + max(length, 0.15), *_LIMITS["opening_x1_frac"]))
-        heel = float(np.clip(base.heel_height_m + raise_m, *_LIMITS["heel_height_m"]))
-        sole = base.sole_thickness_m
-        if base.heel_style == "flat":
-            sole = float(np.clip(sole + raise_m, *_LIMITS["sole_thickness_m"]))
         try:
-            return replace(
-                base, opening_x0_frac=x0, opening_x1_frac=x1, heel_height_m=heel,
-                sole_thickness_m=sole,
-                opening_width_m=float(np.clip(base.opening_width_m * width,
-                                              *_LIMITS["opening_width_m"])))
+            return move_opening_and_insole(base, shift, scale, width, raise_m)
         except ConfigError:
             continue
     raise GeometryError(f"no valid varied {family} shoe in {_VARIED_TRIES} draws")

@@ -8,19 +8,18 @@ import pytest
 
 from ptpnet_core import evaluate, probe
 from ptpnet_core.errors import ConfigError
-from ptpnet_core.shoegen import ShoeParams, make_shoe
-
-
-def _params(shoe):
-    return ShoeParams(**{k: shoe.params[k] for k in ShoeParams.__dataclass_fields__})
+from ptpnet_core.shoegen import make_shoe, move_opening_and_insole, params_of
 
 
 def test_the_moved_shoes_move_their_goal_as_asked():
     from ptpnet_core.shoegen import shoe_from_params
 
     base = make_shoe("sneaker", 100)
-    forward = shoe_from_params("sneaker", probe._moved(_params(base), 0.02, 0.0), "f")
-    raised = shoe_from_params("sneaker", probe._moved(_params(base), 0.0, 0.015), "r")
+    params = params_of(base)
+    forward = shoe_from_params(
+        "sneaker", move_opening_and_insole(params, shift_frac=0.02 / params.length_m), "f")
+    raised = shoe_from_params("sneaker", move_opening_and_insole(params, insole_raise_m=0.015),
+                              "r")
     # The opening's centre (the goal) moves with the opening, the insole lifts it.
     assert forward.goal.position[0] - base.goal.position[0] == pytest.approx(0.02, abs=0.004)
     assert raised.goal.position[2] - base.goal.position[2] == pytest.approx(0.015, abs=0.002)
