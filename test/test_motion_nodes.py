@@ -32,7 +32,7 @@ from ptpnet_core.kinematics import RobotModel
 from ptpnet_core.se3 import make_transform, rot_z
 from ptpnet_core.timing import REFERENCE_SAG_M, time_joint_path
 from ptpnet_ros import motion_status as ms
-from ptpnet_ros import qos
+from ptpnet_ros import pick_coordinator, qos
 from ptpnet_ros.conversions import matrices_to_pose_array, ns_to_stamp, stamp_to_ns
 from ptpnet_ros.params import as_overrides
 from ptpnet_ros.pick_coordinator import PickCoordinator
@@ -619,7 +619,7 @@ def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
 
 @pytest.mark.parametrize("robot_copies_missed", [(), (3, 4)],
                          ids=["camera_copies_missed", "robot_copies_missed_too"])
-def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph,
+def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph, monkeypatch,
                                                                          robot_copies_missed):
     """A camera-frame subscription that matched late misses the copy of the first robot-frame
     trajectory (a fresh cell under load did this): the pick takes the next trajectory heard on
@@ -627,7 +627,13 @@ def test_coordinator_takes_the_next_pair_when_the_camera_copy_was_missed(graph,
     subscriptions keep only the last message, so a busy coordinator can also miss the
     robot-frame copy of the first frame whose camera-frame copy it heard (CI did this on
     2026-12-24: the pick waited for that copy and reported no stage latencies); the next
-    frame heard on both is taken then."""
+    frame heard on both is taken then.
+
+    What is tested is which pair is taken, not how long the coordinator waits for one: this
+    shared machine stops the whole test process for 0.6-1.7 s at a time (seen on 2026-12-24
+    with every Python thread parked in a wait), and a few such stops outlast the node's 2 s
+    (``CAMERA_COPY_WAIT_S``) before the sixth frame. So the wait is the test's own bound."""
+    monkeypatch.setattr(pick_coordinator, "CAMERA_COPY_WAIT_S", WAIT_S)
     _, client = coordinator_client(graph, trajectory_timeout_s=10.0, accept_timeout_s=5.0)
     probe = graph.probe
     camera_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
