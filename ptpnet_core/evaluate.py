@@ -66,6 +66,9 @@ from ptpnet_core.refine import RefineConfig, rejection
 from ptpnet_core.segment import Segmentation, ZoomConfig, segment_frame
 
 SHOE_SETS = ("held-out", "train", "scans")
+#: Parts of the prediction :func:`with_expert_part` can replace by the expert's (``ptpnet eval
+#: --oracle``): ``"goal"``, the last two waypoints (goal and lift); ``"approach"``, the others.
+ORACLE_PARTS = ("goal", "approach")
 #: z of the two-sided 95 % normal quantile.
 Z95 = 1.959963984540054
 
@@ -110,6 +113,28 @@ def pose_errors(T_pred: np.ndarray, T_true: np.ndarray) -> tuple[np.ndarray, np.
     dt = np.linalg.norm(T_pred[..., :3, 3] - T_true[..., :3, 3], axis=-1)
     R_rel = np.swapaxes(T_pred[..., :3, :3], -1, -2) @ T_true[..., :3, :3]
     return dt, se3.rotation_angle(R_rel)
+
+
+def with_expert_part(predicted: np.ndarray, expert: np.ndarray, part: str) -> np.ndarray:
+    """A copy of ``predicted`` (N, 4, 4) with one part replaced by ``expert``'s at the same pose:
+    ``"goal"`` the goal and lift (the last two waypoints), ``"approach"`` every waypoint before
+    them. A diagnostic, not a policy (the expert sees the whole shoe): it tells how many picks
+    the network would make with that part perfect (``ptpnet eval --oracle``).
+
+    :raises ConfigError: for a part not in ``ORACLE_PARTS``.
+    :raises GeometryError: when the two do not have the same waypoints.
+    """
+    if part not in ORACLE_PARTS:
+        raise ConfigError(f"unknown oracle part {part!r}; expected one of {list(ORACLE_PARTS)}")
+    if predicted.shape != expert.shape or predicted.ndim != 3 or len(predicted) < 3:
+        raise GeometryError(f"the oracle needs a prediction with the expert's waypoints: got "
+                            f"{predicted.shape} against {expert.shape}")
+    out = np.array(predicted, dtype=np.float64, copy=True)
+    if part == "goal":
+        out[-2:] = expert[-2:]
+    else:
+        out[:-2] = expert[:-2]
+    return out
 
 
 def mask_iou(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
@@ -522,7 +547,8 @@ RefineFn = Callable[[np.ndarray, object, np.ndarray], object]
 
 def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: Sequence[str],
                n: int, seed: int, config: EvalConfig, setup: EvalSetup | None = None,
-               progress: bool = True, refine_fn: RefineFn | None = None) -> list[dict]:
+               progress: bool = True, refine_fn: RefineFn | None = None,
+               oracle: str | None = None) -> list[dict]:
     """Run ``n`` trials (module docstring, 1–5) and return one record per trial.
 
     :param mask_fn: the segmenter, or None to use the rendered ground-truth mask.
@@ -540,8 +566,13 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
         ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
         or a prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
-        ``max_shift_mm``, ``rejected``).
-    :raises ConfigError: for n < 1 or no shoes.
+        ``max_shift_mm``, ``rejected``), ``oracle`` (with ``oracle``: whether the shoe had an
+        expert plan to take the part from).
+    :param oracle: one of ``ORACLE_PARTS``, or None: that part of each prediction is replaced
+        by the expert's at the same pose (:func:`with_expert_part`) before it is refined and
+        executed; the errors stay the prediction's. Shoes without an expert plan keep the
+        prediction whole.
+    :raises ConfigError: for n < 1, no shoes or an unknown oracle part.
     """
     from tqdm import tqdm
 
@@ -551,6 +582,9 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         raise ConfigError(f"n must be an integer >= 1 trials, got {n!r}")
     if not shoe_names:
         raise ConfigError("no shoes to evaluate on")
+    if oracle is not None and oracle not in ORACLE_PARTS:
+        raise ConfigError(f"unknown oracle part {oracle!r}; expected one of "
+                          f"{list(ORACLE_PARTS)}")
     setup = load_setup(config) if setup is None else setup
     cache: dict[str, _ShoeCache] = {}
     records = []
@@ -587,12 +621,17 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
             mask = np.asarray(segmented, dtype=bool)
             record["iou"] = float(mask_iou(mask, frame.mask))
             record.setdefault("unet_iou", record["iou"])
+        expert_cam = None if entry.expert_S is None else frame.T_camera_shoe @ entry.expert_S
         try:
             trajectory_cam = np.asarray(trajectory_fn(frame, mask), dtype=np.float64)
             executed_cam = trajectory_cam
+            if oracle is not None:
+                record["oracle"] = expert_cam is not None
+                if expert_cam is not None:
+                    executed_cam = with_expert_part(trajectory_cam, expert_cam, oracle)
             unsafe = ""
             if refine_fn is not None:
-                refinement = refine_fn(trajectory_cam, frame, mask)
+                refinement = refine_fn(executed_cam, frame, mask)
                 executed_cam = refinement.trajectory
                 unsafe = rejection(refinement, config.refine)
                 record["refinement"] = {
@@ -622,8 +661,7 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
                 verdict_outcome, success, message = verdict.outcome.value, verdict.success, \
                     verdict.message
         record.update(success=bool(success), outcome=verdict_outcome, message=message)
-        if entry.expert_S is not None:
-            expert_cam = frame.T_camera_shoe @ entry.expert_S
+        if expert_cam is not None:
             if trajectory_cam is not None and trajectory_cam.shape == expert_cam.shape:
                 dt, dr = pose_errors(trajectory_cam, expert_cam)
                 record["translation_error_m"] = dt.tolist()
@@ -757,7 +795,7 @@ def model_path(path: str | Path, what: str) -> Path:
 
 def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str = "held-out",
              n: int = 100, seed: int = 0, config: EvalConfig | None = None,
-             gt_mask: bool = False, progress: bool = True) -> dict:
+             gt_mask: bool = False, progress: bool = True, oracle: str | None = None) -> dict:
     """Evaluate a trained PtPNet (with a UNet, or the ground-truth mask) in simulation.
 
     :param ptpnet_ckpt: a PtPNet checkpoint or a model folder holding ``model.pt``.
@@ -767,9 +805,12 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     :param seed: seeds every trial.
     :param config: how trials are made (default ``config/eval.yaml``).
     :param gt_mask: use the rendered mask instead of the UNet's.
+    :param oracle: a diagnostic, one of ``ORACLE_PARTS`` or None: that part of each prediction
+        is replaced by the expert's (:func:`run_trials`).
     :returns: :func:`summarise`'s figures plus ``shoes`` (the set), ``shoe_names``, ``seed``,
-        ``gt_mask``, ``models`` (the checkpoint paths), ``seconds`` and ``trials`` (the
-        records, errors in mm and degrees).
+        ``gt_mask``, ``oracle`` (None, or ``part``, ``trials`` and ``applied``: in how many
+        trials the shoe had an expert plan to take it from), ``models`` (the checkpoint
+        paths), ``seconds`` and ``trials`` (the records, errors in mm and degrees).
     :raises CheckpointError: if a model is missing or of the wrong kind.
     :raises ConfigError: for a bad set, ``n`` or config.
     """
@@ -780,6 +821,9 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     config = load_eval_config() if config is None else config
     if shoes not in SHOE_SETS:
         raise ConfigError(f"unknown shoe set {shoes!r}; expected one of {list(SHOE_SETS)}")
+    if oracle is not None and oracle not in ORACLE_PARTS:
+        raise ConfigError(f"unknown oracle part {oracle!r}; expected one of "
+                          f"{list(ORACLE_PARTS)}")
     trajectory_file = model_path(ptpnet_ckpt, "ptpnet")
     predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
     mask_fn, unet_file = None, None
@@ -805,8 +849,12 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
 
     names = shoe_set(shoes, setup)
     records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress,
-                         refine_fn=refine_fn if config.refine.enabled else None)
+                         refine_fn=refine_fn if config.refine.enabled else None,
+                         oracle=oracle)
     figures = summarise(records)
+    figures["oracle"] = None if oracle is None else {
+        "part": oracle, "trials": len(records),
+        "applied": sum(bool(r.get("oracle")) for r in records)}
     for r in records:
         for key, scale, unit in (("translation_error_m", 1000.0, "mm"),
                                  ("rotation_error_rad", 180.0 / math.pi, "deg")):

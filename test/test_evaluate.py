@@ -18,6 +18,7 @@ from ptpnet_core.cli import main
 from ptpnet_core.dataset import DatasetConfig, make_dataset
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
 from ptpnet_core.evaluate import (
+    ORACLE_PARTS,
     EvalConfig,
     _shoe_entry,
     dataset_plan_seed,
@@ -31,6 +32,7 @@ from ptpnet_core.evaluate import (
     shoe_set,
     summarise,
     wilson_interval,
+    with_expert_part,
 )
 from ptpnet_core.judge import Outcome
 from ptpnet_core.mask_completion import Completion
@@ -200,6 +202,53 @@ def test_expert_plans_are_the_datasets(eval_config):
     assert replanned.plan_status.startswith("success")
     np.testing.assert_allclose(replanned.expert_S, stored.expert_S, atol=1e-9)
     assert dataset_plan_seed(5, "pump_000") == setup.manifest.shoes["pump_000"]["plan_seed"]
+
+
+def test_the_oracle_diagnostic_replaces_the_part_it_names(eval_config):
+    # A policy whose goal and lift are 10 cm off misses; with the expert's goal (--oracle goal)
+    # it picks, and its errors stay its own. One whose approach runs 10 cm under the table
+    # fails; with the expert's approach it picks.
+    setup = load_setup(eval_config)
+    expert_S = _shoe_entry("pump_000", setup).expert_S
+    off = se3.make_transform(np.eye(3), [0.1, 0.0, 0.0])
+    down = se3.make_transform(np.eye(3), [0.0, 0.0, -0.1])
+
+    def wrong_goal(frame, mask):
+        T = expert_S.copy()
+        T[-2:] = off @ T[-2:]
+        return frame.T_camera_shoe @ T
+
+    def wrong_approach(frame, mask):
+        T = expert_S.copy()
+        T[1:-2] = down @ T[1:-2]
+        return frame.T_camera_shoe @ T
+
+    for policy, part in ((wrong_goal, "goal"), (wrong_approach, "approach")):
+        alone = run_trials(policy, None, ["pump_000"], 2, 7, eval_config, setup, progress=False)
+        assert summarise(alone)["successes"] == 0
+        assert all("oracle" not in r for r in alone)
+        helped = run_trials(policy, None, ["pump_000"], 2, 7, eval_config, setup,
+                            progress=False, oracle=part)
+        assert summarise(helped)["successes"] == 2, [r["message"] for r in helped]
+        assert all(r["oracle"] is True for r in helped)
+        errors = np.array([r["translation_error_m"] for r in helped])
+        np.testing.assert_allclose(errors, np.array([r["translation_error_m"] for r in alone]))
+        assert errors.max() == pytest.approx(0.1, abs=1e-9)
+    # The other part's oracle leaves the wrong part where it was: still no pick.
+    records = run_trials(wrong_goal, None, ["pump_000"], 2, 7, eval_config, setup,
+                         progress=False, oracle="approach")
+    assert summarise(records)["successes"] == 0
+
+    with pytest.raises(ConfigError, match=r"unknown oracle part 'lift'"):
+        run_trials(wrong_goal, None, ["pump_000"], 1, 7, eval_config, setup, progress=False,
+                   oracle="lift")
+    T = np.tile(np.eye(4), (9, 1, 1))
+    assert ORACLE_PARTS == ("goal", "approach")
+    with pytest.raises(GeometryError, match=r"the oracle needs a prediction with the expert's"):
+        with_expert_part(T[:8], T, "goal")
+    np.testing.assert_array_equal(with_expert_part(T, 2 * T, "goal")[:7], T[:7])
+    np.testing.assert_array_equal(with_expert_part(T, 2 * T, "goal")[7:], 2 * T[7:])
+    np.testing.assert_array_equal(with_expert_part(T, 2 * T, "approach")[:7], 2 * T[:7])
 
 
 def test_an_oracle_policy_picks_every_time(eval_config):
@@ -393,6 +442,16 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     figures = json.loads(capsys.readouterr().out)
     assert not figures["refine"] and figures["refinement"] is None
     assert figures["trials"][0]["refinement"] is None
+    assert figures["oracle"] is None
+    # The diagnostic: the tiny random network's goal replaced by the expert's.
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "1",
+                 "--gt-mask", "--config", str(path), "--oracle", "goal", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["oracle"] == {"part": "goal", "trials": 1, "applied": 1}
+    assert figures["trials"][0]["oracle"] is True
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "1",
+                 "--gt-mask", "--config", str(path), "--oracle", "approach"]) == 0
+    assert "oracle: the expert's approach in 1 of 1 trials" in capsys.readouterr().out
     assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--unet",
                  str(tiny_models / "unet"), "--shoes", "train", "--n", "1", "--config",
                  str(path), "--no-completion", "--no-zoom", "--json"]) == 0

@@ -38,6 +38,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-zoom", action="store_true",
                    help="one UNet pass over the whole frame (the paper), without the zoomed "
                         "second pass on far shoes of config/eval.yaml's zoom:")
+    p.add_argument("--oracle", choices=("goal", "approach"), default=None,
+                   help="diagnostic, not a policy: replace the prediction's goal and lift "
+                        "(goal) or its approach waypoints (approach) by the expert's at the "
+                        "same pose before refining and judging it, to see how many picks that "
+                        "part made perfect would give (the expert sees the whole shoe; shoes "
+                        "without an expert plan keep the prediction)")
     p.add_argument("--config", type=Path, default=None, metavar="YAML",
                    help="evaluation settings (default config/eval.yaml)")
     p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
@@ -68,11 +74,15 @@ def run(args: argparse.Namespace) -> int:
         config = replace(config, zoom=replace(config.zoom, enabled=False))
     unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
     figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
-                       config=config, gt_mask=args.gt_mask)
+                       config=config, gt_mask=args.gt_mask, oracle=args.oracle)
     if args.json:
         print_json(figures)
         return 0
     print(f"{args.shoes}: success {_fmt_rate(figures)}")
+    oracle = figures["oracle"]
+    if oracle is not None:
+        print(f"oracle: the expert's {oracle['part']} in {oracle['applied']} of "
+              f"{oracle['trials']} trials (the rest had no expert plan); not a policy")
     print_table([{"shoe": name, "family": r["family"], "success": _fmt_rate(r)}
                  for name, r in figures["per_shoe"].items()])
     print_table([{"outcome": k, "trials": v} for k, v in figures["outcomes"].items() if v])
