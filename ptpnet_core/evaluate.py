@@ -28,6 +28,11 @@ working band of 40–100 cm):
    per waypoint, the translation distance and the rotation angle; and, as a reference, the
    expert trajectory itself judged at the same pose (``judge_expert``).
 
+A diagnostic beside the policy (``oracle``, ``ptpnet eval --oracle goal|approach``): before
+step 4's refinement the prediction's goal and lift, or its approach, are replaced by the
+expert's at the same pose (:func:`with_expert_part`), so that a run tells how many picks the
+network would make were that part perfect. The errors stay those of the prediction.
+
 Expert trajectories come from the dataset's manifest where it has the shoe (the very plan the
 network was trained on), else they are planned with the dataset config's planner and the seed
 the dataset would give that shoe. Shoes, plans and signed-distance grids are cached per shoe
