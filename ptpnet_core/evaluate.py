@@ -120,6 +120,11 @@ def pose_errors(T_pred: np.ndarray, T_true: np.ndarray) -> tuple[np.ndarray, np.
     return dt, se3.rotation_angle(R_rel)
 
 
+def _check_oracle(part: str) -> None:
+    if part not in ORACLE_PARTS:
+        raise ConfigError(f"unknown oracle part {part!r}; expected one of {list(ORACLE_PARTS)}")
+
+
 def with_expert_part(predicted: np.ndarray, expert: np.ndarray, part: str) -> np.ndarray:
     """A copy of ``predicted`` (N, 4, 4) with one part replaced by ``expert``'s at the same pose:
     ``"goal"`` the goal and lift (the last two waypoints), ``"approach"`` every waypoint before
@@ -129,8 +134,7 @@ def with_expert_part(predicted: np.ndarray, expert: np.ndarray, part: str) -> np
     :raises ConfigError: for a part not in ``ORACLE_PARTS``.
     :raises GeometryError: when the two do not have the same waypoints.
     """
-    if part not in ORACLE_PARTS:
-        raise ConfigError(f"unknown oracle part {part!r}; expected one of {list(ORACLE_PARTS)}")
+    _check_oracle(part)
     if predicted.shape != expert.shape or predicted.ndim != 3 or len(predicted) < 3:
         raise GeometryError(f"the oracle needs a prediction with the expert's waypoints: got "
                             f"{predicted.shape} against {expert.shape}")
@@ -587,9 +591,8 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         raise ConfigError(f"n must be an integer >= 1 trials, got {n!r}")
     if not shoe_names:
         raise ConfigError("no shoes to evaluate on")
-    if oracle is not None and oracle not in ORACLE_PARTS:
-        raise ConfigError(f"unknown oracle part {oracle!r}; expected one of "
-                          f"{list(ORACLE_PARTS)}")
+    if oracle is not None:
+        _check_oracle(oracle)
     setup = load_setup(config) if setup is None else setup
     cache: dict[str, _ShoeCache] = {}
     records = []
@@ -826,9 +829,8 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     config = load_eval_config() if config is None else config
     if shoes not in SHOE_SETS:
         raise ConfigError(f"unknown shoe set {shoes!r}; expected one of {list(SHOE_SETS)}")
-    if oracle is not None and oracle not in ORACLE_PARTS:
-        raise ConfigError(f"unknown oracle part {oracle!r}; expected one of "
-                          f"{list(ORACLE_PARTS)}")
+    if oracle is not None:
+        _check_oracle(oracle)
     trajectory_file = model_path(ptpnet_ckpt, "ptpnet")
     predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
     mask_fn, unet_file = None, None
