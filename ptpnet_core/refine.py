@@ -417,6 +417,28 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     mask = np.asarray(mask, dtype=bool)
     K = np.asarray(K, dtype=np.float64)
     _check_inputs(T, depth_m, mask, K)
+    points = visible_points(depth_m, mask, K, config.max_points) if config.enabled \
+        else np.empty((0, 3))
+    return refine_against_points(T, points, hook, config)
+
+
+def refine_against_points(T_E: np.ndarray, points: np.ndarray, hook, config: RefineConfig
+                          ) -> Refinement:
+    """:func:`refine_trajectory`'s pushes against any point set in the waypoints' frame: the
+    frame's visible points there, or (``ptpnet_core.smooth_expert``) a whole shoe surface.
+
+    :param T_E: (N, 4, 4) waypoints: approach, the goal at N−2, the lift at N−1.
+    :param points: (P, 3) surface points in the same frame.
+    :raises GeometryError: on malformed waypoints or points.
+    """
+    T = np.asarray(T_E, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 3:
+        raise GeometryError(f"trajectory must be (N >= 3, 4, 4), got {T.shape}")
+    if not np.isfinite(T).all():
+        raise GeometryError("trajectory has NaN or inf entries")
+    if points.ndim != 2 or points.shape[1:] != (3,) or not np.isfinite(points).all():
+        raise GeometryError(f"points must be finite (P, 3), got {points.shape}")
     n_way = len(T)
     zeros = np.zeros((n_way, 3))
 
@@ -425,7 +447,6 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
 
     if not config.enabled:
         return unchanged("refinement disabled")
-    points = visible_points(depth_m, mask, K, config.max_points)
     if len(points) < config.min_points:
         return unchanged(f"only {len(points)} visible shoe points (< {config.min_points}): "
                          "nothing to refine against")

@@ -14,7 +14,13 @@ from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError
 from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
-from ptpnet_core.refine import RefineConfig, refine_trajectory, rejection, visible_points
+from ptpnet_core.refine import (
+    RefineConfig,
+    refine_against_points,
+    refine_trajectory,
+    rejection,
+    visible_points,
+)
 
 W, H = 160, 120
 K = np.array([[150.0, 0.0, 80.0], [0.0, 150.0, 60.0], [0.0, 0.0, 1.0]])
@@ -212,6 +218,36 @@ def test_looking_up_only_the_spheres_a_shift_can_bring_near_changes_no_answer(ho
         np.testing.assert_array_equal(a.trajectory, b.trajectory)
         assert (a.applied, a.iterations, a.intrusion_before_m, a.intrusion_after_m) == \
             (b.applied, b.iterations, b.intrusion_before_m, b.intrusion_after_m)
+
+
+def test_any_point_set_can_be_refined_against_as_the_frame_is(hook):
+    """The pushes against the frame's visible points are the pushes against those points given
+    directly; a whole surface behind them (hidden from the camera) pushes the hook off too."""
+    depth, mask = wall()
+    config = RefineConfig()
+    T = trajectory(WALL_Z - 0.003)
+    points = visible_points(depth, mask, K, config.max_points)
+    framed = refine_trajectory(T, depth, mask, K, hook, config)
+    direct = refine_against_points(T, points, hook, config)
+    np.testing.assert_array_equal(direct.trajectory, framed.trajectory)
+    assert direct.intrusion_after_m == framed.intrusion_after_m
+    # A wall the camera does not see: an approach sweeping just behind it is pushed back.
+    behind = points + [0.0, 0.0, 0.006]
+    T_behind = trajectory(WALL_Z + 0.009, goal_z=0.52)
+    assert refine_trajectory(T_behind, depth, mask, K, hook, config).intrusion_before_m == 0.0
+    pushed = refine_against_points(T_behind, behind, hook, config)
+    assert pushed.applied and pushed.intrusion_before_m > 0.003
+    assert pushed.intrusion_after_m < pushed.intrusion_before_m
+    with pytest.raises(GeometryError, match=r"points must be finite \(P, 3\)"):
+        refine_against_points(T, points[:, :2], hook, config)
+    with pytest.raises(GeometryError, match=r"points must be finite"):
+        refine_against_points(T, np.full((60, 3), np.nan), hook, config)
+    with pytest.raises(GeometryError, match="NaN or inf"):
+        bad = T.copy()
+        bad[2, 1, 3] = np.inf
+        refine_against_points(bad, points, hook, config)
+    few = refine_against_points(T, points[:10], hook, config)
+    assert not few.applied and "visible shoe points" in few.reason
 
 
 def test_bad_inputs_are_named(hook):
