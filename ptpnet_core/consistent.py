@@ -201,18 +201,7 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
         ``src``, or ``workers`` < 1.
     :raises ShoeFormatError: if ``src`` is not a dataset.
     """
-    from tqdm import tqdm
-
-    from ptpnet_core.augment import rolled_pose
-    from ptpnet_core.catalog import resolve_shoe
-    from ptpnet_core.dataset import (
-        IMAGE_KINDS,
-        MANIFEST_NAME,
-        DatasetConfig,
-        load_manifest,
-        map_jobs,
-        view_trajectory,
-    )
+    from ptpnet_core.dataset import MANIFEST_NAME, DatasetConfig, load_manifest, map_jobs
 
     src, out = Path(src), Path(out)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -240,33 +229,13 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
     reference = set(manifest.shoes_in("train"))
     selection = select_consistent(candidates, family, reference, config)
 
-    out.mkdir(parents=True, exist_ok=True)
-    new_records = {}
-    for name, r in tqdm(records.items(), desc="relabel", unit="shoe", disable=not progress):
+    chosen = {}
+    for name in records:
         k = selection.choice[name]
-        W = candidates[name][k]
-        src_dir, dst_dir = src / r["folder"], out / r["folder"]
-        for kind in IMAGE_KINDS:
-            (dst_dir / kind).mkdir(parents=True, exist_ok=True)
-            for png in sorted((src_dir / kind).glob("*.png")):
-                target = dst_dir / kind / png.name
-                if not target.exists():
-                    _link_or_copy(png, target)
-        shutil.copy2(src_dir / "views.json", dst_dir / "views.json")
-        with np.load(src_dir / "poses.npz") as z:
-            poses = {key: z[key] for key in z.files}
-        points = resolve_shoe(name).mesh.vertices if np.any(poses["roll_deg"]) else None
-        poses["trajectory_camera"] = np.array([
-            view_trajectory(W, T_cs, T_ct, None if roll == 0.0 else
-                            rolled_pose(points, np.radians(float(roll))), planner.lift_height_m)
-            for T_cs, T_ct, roll in zip(poses["T_camera_shoe"], poses["T_camera_table"],
-                                        poses["roll_deg"], strict=True)]).reshape(-1, len(W), 4, 4)
-        np.savez(dst_dir / "poses.npz", **poses)
-        new_records[name] = {
-            **r, "trajectory_S": se3.matrices_to_waypoints(W).tolist(),
-            "consistency": {"candidates": len(candidates[name]), "chosen": k,
-                            "seed": seeds[name][k],
-                            "distance_to_consensus_m": selection.distance_m[name]}}
+        chosen[name] = (candidates[name][k], {
+            "candidates": len(candidates[name]), "chosen": k, "seed": seeds[name][k],
+            "distance_to_consensus_m": selection.distance_m[name]})
+    new_records = write_relabelled(src, out, manifest, chosen, "consistency", progress)
     families = sorted(set(family.values()))
     spread = {}
     for f in families:
@@ -282,10 +251,64 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
                "changed": sum(1 for n in records if selection.choice[n] != 0),
                "rounds": selection.rounds, "spread_per_waypoint": spread,
                "config": asdict(config)}
+    write_manifest(src, out, new_records, "consistency", summary)
+    return summary
+
+
+def write_relabelled(src: Path, out: Path, manifest, chosen: dict[str, tuple[np.ndarray, dict]],
+                     key: str, progress: bool = True) -> dict[str, dict]:
+    """Write the shoe folders of a relabelled copy of the dataset ``src`` into ``out``: the
+    source's images (hard links where the file system allows, copies otherwise) and views, and
+    each view's camera-frame trajectory recomputed from its stored pose for the shoe's new
+    expert trajectory.
+
+    :param chosen: per shoe of the manifest, its new (N, 4, 4) T_S_E and what the manifest
+        records about the choice under ``key``.
+    :returns: the new manifest's shoe records.
+    """
+    from tqdm import tqdm
+
+    from ptpnet_core.augment import rolled_pose
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.dataset import IMAGE_KINDS, DatasetConfig, view_trajectory
+
+    lift_height_m = DatasetConfig.from_dict(manifest.config).planner.lift_height_m
+    out.mkdir(parents=True, exist_ok=True)
+    new_records = {}
+    for name, r in tqdm(manifest.shoes.items(), desc="relabel", unit="shoe",
+                        disable=not progress):
+        W, info = chosen[name]
+        src_dir, dst_dir = src / r["folder"], out / r["folder"]
+        for kind in IMAGE_KINDS:
+            (dst_dir / kind).mkdir(parents=True, exist_ok=True)
+            for png in sorted((src_dir / kind).glob("*.png")):
+                target = dst_dir / kind / png.name
+                if not target.exists():
+                    _link_or_copy(png, target)
+        shutil.copy2(src_dir / "views.json", dst_dir / "views.json")
+        with np.load(src_dir / "poses.npz") as z:
+            poses = {k: z[k] for k in z.files}
+        points = resolve_shoe(name).mesh.vertices if np.any(poses["roll_deg"]) else None
+        poses["trajectory_camera"] = np.array([
+            view_trajectory(W, T_cs, T_ct, None if roll == 0.0 else
+                            rolled_pose(points, np.radians(float(roll))), lift_height_m)
+            for T_cs, T_ct, roll in zip(poses["T_camera_shoe"], poses["T_camera_table"],
+                                        poses["roll_deg"], strict=True)]).reshape(-1, len(W), 4, 4)
+        np.savez(dst_dir / "poses.npz", **poses)
+        new_records[name] = {**r, "trajectory_S": se3.matrices_to_waypoints(W).tolist(),
+                             key: info}
+    return new_records
+
+
+def write_manifest(src: Path, out: Path, records: dict[str, dict], key: str,
+                   summary: dict) -> None:
+    """The source's manifest with the new shoe records and ``summary`` under ``key``, written
+    last and atomically: a relabelling that stopped early leaves no manifest."""
+    from ptpnet_core.dataset import MANIFEST_NAME
+
     data = json.loads((src / MANIFEST_NAME).read_text())
-    data["shoes"] = new_records
-    data["consistency"] = summary
+    data["shoes"] = records
+    data[key] = summary
     partial = out / f"{MANIFEST_NAME}.partial"
     partial.write_text(json.dumps(data, indent=1))
     os.replace(partial, out / MANIFEST_NAME)
-    return summary

@@ -197,3 +197,79 @@ def test_relabel_verb_writes_a_dataset_and_reports_its_choices(tiny, tmp_path, c
                                    record["trajectory_S"])
     assert main(["dataset", "relabel", str(src), "--out", str(out)]) == 2
     assert "already holds a dataset" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# The same tiny dataset relabelled with shared routes (ptpnet_core.route_template)
+
+
+@pytest.fixture(scope="module")
+def templated(tiny):
+    from ptpnet_core.route_template import TemplateConfig, template_dataset
+
+    src = tiny[0]
+    before = (src / "manifest.json").read_text()
+    out = src.parent / "templated"
+    summary = template_dataset(src, out, ["pump"], TemplateConfig(), progress=False)
+    return src, out, before, summary
+
+
+def test_templated_dataset_shares_routes_that_pick_their_shoes(templated):
+    from ptpnet_core.catalog import resolve_shoe
+    from ptpnet_core.expert import make_checker
+    from ptpnet_core.judge import densify_waypoints, judge_pick
+
+    src, out, before, summary = templated
+    source, relabelled = load_manifest(src), load_manifest(out)
+    assert (src / "manifest.json").read_text() == before
+    assert set(relabelled.shoes) == set(source.shoes)
+    report = summary["families"]["pump"]
+    train = set(source.shoes_in("train"))
+    assert set(report["templates"]) <= train
+    assert sum(report["shoes_per_template"].values()) + report["kept_own_plan"] \
+        == report["shoes"] == sum(r["family"] == "pump" for r in source.shoes.values())
+    assert summary["changed"] == sum(report["shoes_per_template"].values())
+    # The tiny dataset's two pumps share one route (seeded): a borrowed route is checked below.
+    assert summary["changed"] >= 1
+    planner = DatasetConfig.from_dict(source.config).planner
+    for name, record in relabelled.shoes.items():
+        own = se3.waypoints_to_matrices(np.array(source.shoes[name]["trajectory_S"]),
+                                        project=False)
+        W = se3.waypoints_to_matrices(np.array(record["trajectory_S"]), project=False)
+        template = record["template"]["template"]
+        if template is None:
+            np.testing.assert_allclose(W, own, atol=1e-12)
+            continue
+        assert template in report["templates"]
+        # The goal and the lift are the shoe's own; the approach is the template's, moved.
+        np.testing.assert_allclose(W[-2:], own[-2:], atol=1e-9)
+        shoe = resolve_shoe(name)
+        checker = make_checker(shoe, planner)
+        cfg = checker.judge_config
+        verdict = judge_pick(shoe, np.eye(4), densify_waypoints(W, checker.hook, cfg.max_step_m),
+                             checker.hook, cfg, sdf=checker.judge_sdf)
+        assert verdict.success, verdict.message
+        poses = np.load(relabelled.shoe_dir(name) / "poses.npz")
+        for k, roll in enumerate(poses["roll_deg"]):
+            if roll == 0.0:
+                np.testing.assert_allclose(poses["trajectory_camera"][k],
+                                           poses["T_camera_shoe"][k] @ W, atol=1e-9)
+
+
+def test_template_verb_reports_and_refuses_an_unknown_family(templated, tmp_path, capsys):
+    from ptpnet_core.cli import main
+
+    src = templated[0]
+    out = tmp_path / "t"
+    assert main(["dataset", "template", str(src), "--out", str(out), "--families", "pump",
+                 "--max-templates", "1", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert len(summary["families"]["pump"]["templates"]) <= 1
+    assert load_manifest(out).shoes.keys() == load_manifest(src).shoes.keys()
+    assert main(["dataset", "template", str(src), "--out", str(tmp_path / "u"),
+                 "--families", "clog"]) == 2
+    err = capsys.readouterr().err
+    assert "clog" in err and "pump" in err
+    assert main(["dataset", "template", str(src), "--out", str(out), "--families",
+                 "pump"]) == 2
+    assert "already holds a dataset" in capsys.readouterr().err

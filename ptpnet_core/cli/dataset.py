@@ -42,6 +42,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          help="write into a directory that already holds a dataset")
     relabel.add_argument("--json", action="store_true", help="print the summary as JSON")
     relabel.set_defaults(func=run_relabel)
+    template = verbs.add_parser(
+        "template", help="a copy of a dataset whose families share a few expert routes",
+        description="Relabel the shoes of the given families with a few shared routes: each "
+                    "training shoe's expert route moved to every other shoe's goal, pushed off "
+                    "its surface and judged; the routes that pick the most shoes are kept "
+                    "(ptpnet_core/route_template.py). The images are the source's files (hard "
+                    "links where possible).")
+    template.add_argument("source", type=Path, metavar="DIR", help="a dataset directory")
+    template.add_argument("--out", type=Path, required=True, metavar="DIR",
+                          help="the new dataset's directory")
+    template.add_argument("--families", nargs="+", default=["boot"], metavar="FAMILY",
+                          help="families to relabel (default: boot)")
+    template.add_argument("--max-templates", type=int, default=None, metavar="K",
+                          help="shared routes per family at most (default 3)")
+    template.add_argument("--workers", type=int, default=1, metavar="N",
+                          help="processes fitting in parallel (default 1)")
+    template.add_argument("--overwrite", action="store_true",
+                          help="write into a directory that already holds a dataset")
+    template.add_argument("--json", action="store_true", help="print the summary as JSON")
+    template.set_defaults(func=run_template)
     info = verbs.add_parser("info", help="counts per split and family, failures, size on disk")
     info.add_argument("root", type=Path, metavar="DIR", help="a dataset directory")
     info.add_argument("--json", action="store_true", help="print as JSON")
@@ -105,6 +125,29 @@ def run_relabel(args: argparse.Namespace) -> int:
                   "after_mm": " ".join(f"{v:.0f}" for v in s["after_mm"])}
                  for f, s in summary["spread_per_waypoint"].items()],
                 ["family", "before_mm", "after_mm"])
+    return 0
+
+
+def run_template(args: argparse.Namespace) -> int:
+    from ptpnet_core.cli.output import print_json, print_table
+    from ptpnet_core.route_template import TemplateConfig, template_dataset
+
+    config = TemplateConfig() if args.max_templates is None else TemplateConfig(
+        max_templates=args.max_templates)
+    summary = template_dataset(args.source, args.out, args.families, config,
+                               workers=args.workers, overwrite=args.overwrite)
+    if args.json:
+        print_json(summary)
+        return 0
+    print(f"{args.out}: {summary['changed']} of {summary['shoes']} shoes now follow a shared "
+          "route")
+    print_table([{"family": f, "templates": " ".join(s["templates"]),
+                  "shoes": " ".join(str(v) for v in s["shoes_per_template"].values()),
+                  "own_plan": s["kept_own_plan"],
+                  "before_mm": " ".join(f"{v:.0f}" for v in s["spread_per_waypoint"]["before_mm"]),
+                  "after_mm": " ".join(f"{v:.0f}" for v in s["spread_per_waypoint"]["after_mm"])}
+                 for f, s in summary["families"].items()],
+                ["family", "templates", "shoes", "own_plan", "before_mm", "after_mm"])
     return 0
 
 
