@@ -40,3 +40,6 @@ val_every_steps: 500       # validate and write latest.pt (and best.pt when it i
 val_max_samples: 512       # views validated on, evenly spaced over the validation splits
 log_every_steps: 10        # metrics.csv rows
 progress: true
+# Run on 2026-12-24 (10 659 steps in 80 min): training shoes 78 / 100 against 72, held out
+# 76 + 82 of 200 against 80 + 82; not shipped (models/ptpnet_compact/card.md, docs/measurements.md
+# session 19).
