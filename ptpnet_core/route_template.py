@@ -35,6 +35,12 @@ For each family named:
 ``ptpnet dataset template SRC --out DIR --families boot --workers 2`` writes the relabelled
 copy (``template_dataset``), images hard-linked as ``ptpnet dataset relabel`` does; the
 manifest records, per shoe, which template it took (``template``) and the figures of the choice.
+
+Measured on ``data/ptpnet_clear``'s boots (``docs/measurements.md``, session 19): three routes
+serve 29 of the 30 boots (boot_007's 19, boot_006's 8, boot_016's 2) in 2 min 53 s on two
+workers. The shipped PtPNet continued on them for 80 minutes picked 78 of 100 training-shoe
+trials against 72 (boots 10 / 20 against 8) but 158 of 200 held-out ones against 162: the
+held-out boot still needs a goal within a few millimetres. Not used by the shipped weights.
 """
 
 from __future__ import annotations
