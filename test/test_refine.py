@@ -232,7 +232,7 @@ def test_any_point_set_can_be_refined_against_as_the_frame_is(hook):
     np.testing.assert_array_equal(direct.trajectory, framed.trajectory)
     assert direct.intrusion_after_m == framed.intrusion_after_m
     # A wall the camera does not see: an approach sweeping just behind it is pushed back.
-    behind = points + [0.0, 0.0, 0.006]
+    behind = points + np.array([0.0, 0.0, 0.006])
     T_behind = trajectory(WALL_Z + 0.009, goal_z=0.52)
     assert refine_trajectory(T_behind, depth, mask, K, hook, config).intrusion_before_m == 0.0
     pushed = refine_against_points(T_behind, behind, hook, config)
