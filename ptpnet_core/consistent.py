@@ -242,17 +242,24 @@ def relabel_dataset(src: str | Path, out: str | Path, config: ConsistencyConfig,
         ref = [n for n in records if family[n] == f and n in reference]
         if len(ref) < 2:
             continue
-        before = np.array([candidates[n][0][:, :3, 3] for n in ref])
-        after = np.array([candidates[n][selection.choice[n]][:, :3, 3] for n in ref])
-        spread[f] = {key: [round(float(v) * 1e3, 1) for v in
-                           np.sqrt(((P - P.mean(0)) ** 2).sum(-1).mean(0))]
-                     for key, P in (("before_mm", before), ("after_mm", after))}
+        spread[f] = {"before_mm": waypoint_spread_mm([candidates[n][0] for n in ref]),
+                     "after_mm": waypoint_spread_mm([candidates[n][selection.choice[n]]
+                                                     for n in ref])}
     summary = {"source": str(src), "shoes": len(records),
                "changed": sum(1 for n in records if selection.choice[n] != 0),
                "rounds": selection.rounds, "spread_per_waypoint": spread,
                "config": asdict(config)}
     write_manifest(src, out, new_records, "consistency", summary)
     return summary
+
+
+def waypoint_spread_mm(trajectories: list[np.ndarray]) -> list[float]:
+    """Per waypoint of (N, 4, 4) trajectories, the root-mean-square distance of their positions
+    from the mean position, mm to 0.1 ([] for fewer than two)."""
+    if len(trajectories) < 2:
+        return []
+    P = np.array([np.asarray(W)[:, :3, 3] for W in trajectories])
+    return [round(float(v) * 1e3, 1) for v in np.sqrt(((P - P.mean(0)) ** 2).sum(-1).mean(0))]
 
 
 def write_relabelled(src: Path, out: Path, manifest, chosen: dict[str, tuple[np.ndarray, dict]],

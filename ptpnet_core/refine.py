@@ -191,12 +191,15 @@ def rejection(refinement: Refinement, config: RefineConfig) -> str:
             f"{config.reject_penetration_m * 1e3:.1f} mm): a collision, not executed")
 
 
-def _check_inputs(T: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray) -> None:
+def _check_trajectory(T: np.ndarray) -> None:
     if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 3:
         raise GeometryError(f"trajectory must be (N >= 3, 4, 4) poses (approach, goal, lift), "
                             f"got shape {T.shape}")
     if not np.isfinite(T).all():
         raise GeometryError("trajectory holds NaN or inf")
+
+
+def _check_frame(depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray) -> None:
     if depth_m.ndim != 2 or mask.shape != depth_m.shape:
         raise GeometryError(f"depth {depth_m.shape} and mask {mask.shape} must be one (H, W) "
                             "size")
@@ -416,7 +419,7 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     depth_m = np.asarray(depth_m)
     mask = np.asarray(mask, dtype=bool)
     K = np.asarray(K, dtype=np.float64)
-    _check_inputs(T, depth_m, mask, K)
+    _check_frame(depth_m, mask, K)   # the trajectory: refine_against_points
     points = visible_points(depth_m, mask, K, config.max_points) if config.enabled \
         else np.empty((0, 3))
     return refine_against_points(T, points, hook, config)
@@ -433,10 +436,7 @@ def refine_against_points(T_E: np.ndarray, points: np.ndarray, hook, config: Ref
     """
     T = np.asarray(T_E, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
-    if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 3:
-        raise GeometryError(f"trajectory must be (N >= 3, 4, 4), got {T.shape}")
-    if not np.isfinite(T).all():
-        raise GeometryError("trajectory has NaN or inf entries")
+    _check_trajectory(T)
     if points.ndim != 2 or points.shape[1:] != (3,) or not np.isfinite(points).all():
         raise GeometryError(f"points must be finite (P, 3), got {points.shape}")
     n_way = len(T)

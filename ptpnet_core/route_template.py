@@ -247,7 +247,7 @@ def template_dataset(src: str | Path, out: str | Path, families: list[str] | tup
         has no training shoe with a plan.
     :raises ShoeFormatError: if ``src`` is not a dataset.
     """
-    from ptpnet_core.consistent import write_manifest, write_relabelled
+    from ptpnet_core.consistent import waypoint_spread_mm, write_manifest, write_relabelled
     from ptpnet_core.dataset import MANIFEST_NAME, DatasetConfig, load_manifest
 
     src, out = Path(src), Path(out)
@@ -301,8 +301,8 @@ def template_dataset(src: str | Path, out: str | Path, families: list[str] | tup
             "accepted_per_source": dict(zip(source_names, accepted.sum(axis=0).tolist(),
                                             strict=True)),
             "spread_per_waypoint": {
-                "before_mm": _spread_mm([own[t] for t in ref]),
-                "after_mm": _spread_mm([chosen[t][0] for t in ref])}}
+                "before_mm": waypoint_spread_mm([own[t] for t in ref]),
+                "after_mm": waypoint_spread_mm([chosen[t][0] for t in ref])}}
     records = write_relabelled(src, out, manifest, chosen, "template", progress)
     summary = {"source": str(src), "shoes": len(records),
                "changed": sum(1 for n in records if chosen[n][1]["template"] is not None),
@@ -310,10 +310,3 @@ def template_dataset(src: str | Path, out: str | Path, families: list[str] | tup
     write_manifest(src, out, records, "template", summary)
     return summary
 
-
-def _spread_mm(trajectories: list[np.ndarray]) -> list[float]:
-    """Per waypoint, the root-mean-square distance of the positions from their mean, mm."""
-    if len(trajectories) < 2:
-        return []
-    P = np.array([W[:, :3, 3] for W in trajectories])
-    return [round(float(v) * 1e3, 1) for v in np.sqrt(((P - P.mean(0)) ** 2).sum(-1).mean(0))]

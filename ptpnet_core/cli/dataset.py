@@ -31,16 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Plan more expert trajectories per shoe and keep, for each, the one "
                     "nearest its family's consensus (ptpnet_core/consistent.py); the images "
                     "are the source's files (hard links where possible).")
-    relabel.add_argument("source", type=Path, metavar="DIR", help="a dataset directory")
-    relabel.add_argument("--out", type=Path, required=True, metavar="DIR",
-                         help="the new dataset's directory")
+    _copy_arguments(relabel, "planning")
     relabel.add_argument("--candidates", type=int, default=None, metavar="K",
                          help="plans per shoe to choose from, its own included (default 6)")
-    relabel.add_argument("--workers", type=int, default=1, metavar="N",
-                         help="processes planning in parallel (default 1)")
-    relabel.add_argument("--overwrite", action="store_true",
-                         help="write into a directory that already holds a dataset")
-    relabel.add_argument("--json", action="store_true", help="print the summary as JSON")
     relabel.set_defaults(func=run_relabel)
     template = verbs.add_parser(
         "template", help="a copy of a dataset whose families share a few expert routes",
@@ -49,23 +42,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "its surface and judged; the routes that pick the most shoes are kept "
                     "(ptpnet_core/route_template.py). The images are the source's files (hard "
                     "links where possible).")
-    template.add_argument("source", type=Path, metavar="DIR", help="a dataset directory")
-    template.add_argument("--out", type=Path, required=True, metavar="DIR",
-                          help="the new dataset's directory")
+    _copy_arguments(template, "fitting")
     template.add_argument("--families", nargs="+", default=["boot"], metavar="FAMILY",
                           help="families to relabel (default: boot)")
     template.add_argument("--max-templates", type=int, default=None, metavar="K",
                           help="shared routes per family at most (default 3)")
-    template.add_argument("--workers", type=int, default=1, metavar="N",
-                          help="processes fitting in parallel (default 1)")
-    template.add_argument("--overwrite", action="store_true",
-                          help="write into a directory that already holds a dataset")
-    template.add_argument("--json", action="store_true", help="print the summary as JSON")
     template.set_defaults(func=run_template)
     info = verbs.add_parser("info", help="counts per split and family, failures, size on disk")
     info.add_argument("root", type=Path, metavar="DIR", help="a dataset directory")
     info.add_argument("--json", action="store_true", help="print as JSON")
     info.set_defaults(func=run_info)
+
+
+def _copy_arguments(parser: argparse.ArgumentParser, work: str) -> None:
+    """The arguments of the verbs that write a relabelled copy of a dataset."""
+    parser.add_argument("source", type=Path, metavar="DIR", help="a dataset directory")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR",
+                        help="the new dataset's directory")
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help=f"processes {work} in parallel (default 1)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="write into a directory that already holds a dataset")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def _print_info(info: dict) -> None:
