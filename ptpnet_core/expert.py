@@ -388,6 +388,22 @@ class ShoeChecker:
         return self._searches[key]
 
 
+def searched_goals(shoe: Shoe, config: ExpertConfig, checker: ShoeChecker):
+    """``(config, search)``: the goal search the expert plans from, and the config it plans
+    with: ``config`` itself, or, for an opening too narrow for any goal at
+    ``clearance_margin_m``, ``config`` at ``narrow_clearance_margin_m`` when that finds one (the
+    approach is then less robust to placement errors).
+
+    :raises ShoeFormatError: if the shoe's goal cannot define a pose.
+    """
+    search = checker.goal_search(shoe, config)
+    if not search.candidates and config.narrow_clearance_margin_m < config.clearance_margin_m:
+        narrow = dataclasses.replace(config, clearance_margin_m=config.narrow_clearance_margin_m)
+        if checker.goal_search(shoe, narrow).candidates:
+            return narrow, checker.goal_search(shoe, narrow)
+    return config, search
+
+
 def make_checker(shoe: Shoe, config: ExpertConfig, hook=None, cache_dir: Path | None = None,
                  judge_config=None) -> ShoeChecker:
     """The ``ShoeChecker`` of ``shoe`` on the table at ``config.table_z_m``; its grids come from
@@ -570,14 +586,7 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
     T_annotated = goal_pose(shoe)
     t_search = time.perf_counter()
     if config.goal_search:
-        search = checker.goal_search(shoe, config)
-        if not search.candidates and config.narrow_clearance_margin_m < config.clearance_margin_m:
-            # An opening too narrow for any goal at the margin: plan this shoe with the
-            # narrower one (its approach is then less robust to placement errors).
-            narrow = dataclasses.replace(config,
-                                         clearance_margin_m=config.narrow_clearance_margin_m)
-            if checker.goal_search(shoe, narrow).candidates:
-                config, search = narrow, checker.goal_search(shoe, narrow)
+        config, search = searched_goals(shoe, config, checker)
         goals = [(c.T_S_E, c.describe()) for c in search.candidates[:config.goal_tries]]
         if config.clearance_margin_m == config.narrow_clearance_margin_m:
             goals = [(T, f"{text}, at the narrow margin {config.clearance_margin_m * 1000:g} mm")
