@@ -557,7 +557,8 @@ RefineFn = Callable[[np.ndarray, object, np.ndarray], object]
 def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: Sequence[str],
                n: int, seed: int, config: EvalConfig, setup: EvalSetup | None = None,
                progress: bool = True, refine_fn: RefineFn | None = None,
-               oracle: str | None = None) -> list[dict]:
+               oracle: str | None = None, indices: Sequence[int] | None = None,
+               shoe_cache: dict | None = None) -> list[dict]:
     """Run ``n`` trials (module docstring, 1–5) and return one record per trial.
 
     :param mask_fn: the segmenter, or None to use the rendered ground-truth mask.
@@ -581,7 +582,12 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         by the expert's at the same pose (:func:`with_expert_part`) before it is refined and
         executed; the errors stay the prediction's. Shoes without an expert plan keep the
         prediction whole.
-    :raises ConfigError: for n < 1, no shoes or an unknown oracle part.
+    :param indices: run only these of the ``n`` trials (each as it would run among all ``n``:
+        a part of the trials for one of several processes); None: all of them.
+    :param shoe_cache: a dict to keep the shoes' meshes, grids and expert plans in across
+        calls (None: a new one).
+    :raises ConfigError: for n < 1, no shoes, an unknown oracle part or an index outside
+        ``range(n)``.
     """
     from tqdm import tqdm
 
@@ -593,10 +599,13 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         raise ConfigError("no shoes to evaluate on")
     if oracle is not None:
         _check_oracle(oracle)
+    indices = range(n) if indices is None else [int(i) for i in indices]
+    if any(not 0 <= i < n for i in indices):
+        raise ConfigError(f"trial indices must lie in [0, {n}), got {list(indices)}")
     setup = load_setup(config) if setup is None else setup
-    cache: dict[str, _ShoeCache] = {}
+    cache: dict[str, _ShoeCache] = {} if shoe_cache is None else shoe_cache
     records = []
-    bar = tqdm(range(n), desc="eval", unit="trial", disable=not progress)
+    bar = tqdm(indices, desc="eval", unit="trial", disable=not progress)
     successes = 0
     for i in bar:
         name = shoe_names[i % len(shoe_names)]
@@ -681,7 +690,7 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
                                                       setup.judge, sdf=entry.sdf).outcome.value
         records.append(record)
         successes += record["success"]
-        bar.set_postfix(success=f"{successes}/{i + 1}")
+        bar.set_postfix(success=f"{successes}/{len(records)}")
     bar.close()
     for record in records:
         record["plan_status"] = cache[record["shoe"]].plan_status
@@ -801,9 +810,85 @@ def model_path(path: str | Path, what: str) -> Path:
     return file
 
 
+def _trial_functions(trajectory_file: Path, unet_file: Path | None, config: EvalConfig,
+                     setup: EvalSetup) -> tuple[TrajectoryFn, MaskFn | None, RefineFn | None]:
+    """The trajectory, mask and refinement functions :func:`run_trials` calls for these models
+    (``unet_file`` None: the rendered mask; the refinement None when ``config`` disables it)."""
+    from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
+    from ptpnet_core.refine import refine_trajectory
+
+    predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
+    mask_fn = None
+    if unet_file is not None:
+        segmenter = MaskPredictor.from_checkpoint(unet_file, config.device,
+                                                  config.mask_threshold)
+
+        def mask_fn(frame):
+            return segment_frame(segmenter, frame.gray, frame.depth_m, frame.camera.K,
+                                 config.zoom, config.completion)
+
+    def trajectory_fn(frame, mask):
+        return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
+
+    def refine_fn(trajectory_cam, frame, mask):
+        return refine_trajectory(trajectory_cam, frame.depth_m, mask, frame.camera.K,
+                                 setup.hook, config.refine)
+
+    return trajectory_fn, mask_fn, refine_fn if config.refine.enabled else None
+
+
+# One worker process's models, setup and shoes (:func:`_worker_start`), reused by its chunks.
+_WORKER: dict = {}
+
+
+def _worker_start(trajectory_file: Path, unet_file: Path | None, config: EvalConfig) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    setup = load_setup(config)
+    _WORKER.update(config=config, setup=setup, shoes={},
+                   functions=_trial_functions(trajectory_file, unet_file, config, setup))
+
+
+def _worker_trials(job: tuple) -> list[dict]:
+    names, n, seed, oracle, indices = job
+    trajectory_fn, mask_fn, refine_fn = _WORKER["functions"]
+    return run_trials(trajectory_fn, mask_fn, names, n, seed, _WORKER["config"],
+                      _WORKER["setup"], progress=False, refine_fn=refine_fn, oracle=oracle,
+                      indices=indices, shoe_cache=_WORKER["shoes"])
+
+
+def _parallel_trials(trajectory_file: Path, unet_file: Path | None, names: list[str], n: int,
+                     seed: int, config: EvalConfig, oracle: str | None, workers: int,
+                     progress: bool) -> list[dict]:
+    """:func:`run_trials`'s records of all ``n`` trials, run by ``workers`` processes on
+    interleaved parts of them (the same records as one process: trial i depends on
+    ``(seed, i)`` only)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    # Interleaved chunks of about a quarter of a worker's share each: every chunk meets every
+    # shoe, and the bar moves four times per worker.
+    step = workers * 4
+    chunks = [list(range(k, n, step)) for k in range(min(step, n))]
+    context = multiprocessing.get_context("spawn")
+    records: list[dict] = []
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_start,
+                             initargs=(trajectory_file, unet_file, config)) as pool, \
+            tqdm(total=n, desc="eval", unit="trial", disable=not progress) as bar:
+        for part in pool.map(_worker_trials, [(names, n, seed, oracle, c) for c in chunks]):
+            records += part
+            bar.update(len(part))
+            bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+    return sorted(records, key=lambda r: r["index"])
+
+
 def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str = "held-out",
              n: int = 100, seed: int = 0, config: EvalConfig | None = None,
-             gt_mask: bool = False, progress: bool = True, oracle: str | None = None) -> dict:
+             gt_mask: bool = False, progress: bool = True, oracle: str | None = None,
+             workers: int = 1) -> dict:
     """Evaluate a trained PtPNet (with a UNet, or the ground-truth mask) in simulation.
 
     :param ptpnet_ckpt: a PtPNet checkpoint or a model folder holding ``model.pt``.
@@ -815,49 +900,43 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     :param gt_mask: use the rendered mask instead of the UNet's.
     :param oracle: a diagnostic, one of ``ORACLE_PARTS`` or None: that part of each prediction
         is replaced by the expert's (:func:`run_trials`).
+    :param workers: processes that share the trials (each a single-threaded copy of the models;
+        the records are those of one process).
     :returns: :func:`summarise`'s figures plus ``shoes`` (the set), ``shoe_names``, ``seed``,
         ``gt_mask``, ``oracle`` (None, or ``part``, ``trials`` and ``applied``: in how many
         trials the shoe had an expert plan to take it from), ``models`` (the checkpoint
-        paths), ``seconds`` and ``trials`` (the records, errors in mm and degrees).
+        paths), ``workers``, ``seconds`` and ``trials`` (the records, errors in mm and
+        degrees).
     :raises CheckpointError: if a model is missing or of the wrong kind.
-    :raises ConfigError: for a bad set, ``n`` or config.
+    :raises ConfigError: for a bad set, ``n``, ``workers`` or config.
     """
-    from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
-    from ptpnet_core.refine import refine_trajectory
-
     started = time.perf_counter()
     config = load_eval_config() if config is None else config
     if shoes not in SHOE_SETS:
         raise ConfigError(f"unknown shoe set {shoes!r}; expected one of {list(SHOE_SETS)}")
     if oracle is not None:
         _check_oracle(oracle)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"n must be an integer >= 1 trials, got {n!r}")
     trajectory_file = model_path(ptpnet_ckpt, "ptpnet")
-    predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
-    mask_fn, unet_file = None, None
+    unet_file = None
     if not gt_mask:
         if unet_ckpt is None:
             raise ConfigError("a UNet checkpoint is needed unless gt_mask is set")
         unet_file = model_path(unet_ckpt, "unet")
-        segmenter = MaskPredictor.from_checkpoint(unet_file, config.device,
-                                                  config.mask_threshold)
-
-        def mask_fn(frame):
-            return segment_frame(segmenter, frame.gray, frame.depth_m, frame.camera.K,
-                                 config.zoom, config.completion)
-
-    def trajectory_fn(frame, mask):
-        return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
-
     setup = load_setup(config)
-
-    def refine_fn(trajectory_cam, frame, mask):
-        return refine_trajectory(trajectory_cam, frame.depth_m, mask, frame.camera.K,
-                                 setup.hook, config.refine)
-
     names = shoe_set(shoes, setup)
-    records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress,
-                         refine_fn=refine_fn if config.refine.enabled else None,
-                         oracle=oracle)
+    # Checked here, so that a wrong file is named before any worker starts.
+    trajectory_fn, mask_fn, refine_fn = _trial_functions(trajectory_file, unet_file, config,
+                                                         setup)
+    if workers == 1 or n == 1:
+        records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress,
+                             refine_fn=refine_fn, oracle=oracle)
+    else:
+        records = _parallel_trials(trajectory_file, unet_file, names, n, seed, config, oracle,
+                                   min(workers, n), progress)
     figures = summarise(records)
     figures["oracle"] = None if oracle is None else {
         "part": oracle, "trials": len(records),
@@ -874,5 +953,5 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
                    zoom=None if gt_mask else config.zoom.enabled,
                    models={"ptpnet": str(trajectory_file),
                            "unet": None if unet_file is None else str(unet_file)},
-                   seconds=time.perf_counter() - started, trials=records)
+                   workers=workers, seconds=time.perf_counter() - started, trials=records)
     return figures

@@ -410,6 +410,45 @@ def test_evaluate_with_tiny_random_models(eval_config, tiny_models):
         assert trial["outcome"] in figures["outcomes"]
 
 
+def test_trials_shared_by_workers_are_the_trials_of_one_process(eval_config, tiny_models):
+    # Trial i depends on (seed, i) only: two processes on interleaved parts give every record
+    # of one process, in order (the shoes, poses, masks, verdicts and errors).
+    one = evaluate(tiny_models / "ptpnet", tiny_models / "unet", "held-out", n=5, seed=3,
+                   config=eval_config, progress=False)
+    two = evaluate(tiny_models / "ptpnet", tiny_models / "unet", "held-out", n=5, seed=3,
+                   config=eval_config, progress=False, workers=2)
+    assert two["workers"] == 2 and [t["index"] for t in two["trials"]] == list(range(5))
+    for a, b in zip(one["trials"], two["trials"], strict=True):
+        for key in ("shoe", "T_W_shoe", "iou", "unet_iou", "outcome", "success", "message"):
+            assert a[key] == b[key], key
+        np.testing.assert_allclose(a["translation_error_mm"], b["translation_error_mm"],
+                                   atol=1e-3)
+    assert two["successes"] == one["successes"] and two["outcomes"] == one["outcomes"]
+    with pytest.raises(ConfigError, match="workers must be an integer >= 1"):
+        evaluate(tiny_models / "ptpnet", tiny_models / "unet", n=2, config=eval_config,
+                 progress=False, workers=0)
+
+
+def test_a_part_of_the_trials_is_run_as_among_all(eval_config):
+    setup = load_setup(eval_config)
+    expert_S = _shoe_entry("pump_000", setup).expert_S
+
+    def sees(frame, mask):
+        return frame.T_camera_shoe @ expert_S
+
+    names = ["pump_000", "sneaker_000"]
+    every = run_trials(sees, None, names, 4, 5, eval_config, setup, progress=False)
+    shoes: dict = {}
+    part = run_trials(sees, None, names, 4, 5, eval_config, setup, progress=False,
+                      indices=[3, 1], shoe_cache=shoes)
+    assert [r["index"] for r in part] == [3, 1] and sorted(shoes) == ["sneaker_000"]
+    for r in part:
+        assert r == every[r["index"]]
+    with pytest.raises(ConfigError, match=r"trial indices must lie in \[0, 4\)"):
+        run_trials(sees, None, ["pump_000"], 4, 5, eval_config, setup, progress=False,
+                   indices=[4])
+
+
 def test_missing_models_are_named(eval_config, tiny_models, tmp_path):
     with pytest.raises(CheckpointError, match=r"no unet model at .* --gt-mask"):
         evaluate(tiny_models / "ptpnet", tmp_path, n=1, config=eval_config, progress=False)
@@ -458,6 +497,9 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     figures = json.loads(capsys.readouterr().out)
     assert figures["completion"] is False and figures["mask_completion"] is None
     assert figures["zoom"] is False
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "2",
+                 "--gt-mask", "--config", str(path), "--workers", "0"]) == 2
+    assert "workers must be an integer >= 1, got 0" in capsys.readouterr().err
     assert figures["zoom_passes"] == {"trials": 1, "second_pass": 0, "on_objects": 0}
     assert figures["unet_iou"] == figures["zoom_iou"] == figures["mask_iou"]
     # The table names each mask step that ran.

@@ -47,6 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, metavar="YAML",
                    help="evaluation settings (default config/eval.yaml)")
     p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="processes that share the trials, one thread each (default 1); the "
+                        "figures are those of one process")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=run)
 
@@ -74,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         config = replace(config, zoom=replace(config.zoom, enabled=False))
     unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
     figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
-                       config=config, gt_mask=args.gt_mask, oracle=args.oracle)
+                       config=config, gt_mask=args.gt_mask, oracle=args.oracle,
+                       workers=args.workers)
     if args.json:
         print_json(figures)
         return 0
