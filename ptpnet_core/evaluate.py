@@ -901,7 +901,8 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
     :param oracle: a diagnostic, one of ``ORACLE_PARTS`` or None: that part of each prediction
         is replaced by the expert's (:func:`run_trials`).
     :param workers: processes that share the trials (each a single-threaded copy of the models;
-        the records are those of one process).
+        the records are those of one process). They are spawned, so a script that calls this
+        with ``workers`` > 1 needs the usual ``if __name__ == "__main__":`` guard.
     :returns: :func:`summarise`'s figures plus ``shoes`` (the set), ``shoe_names``, ``seed``,
         ``gt_mask``, ``oracle`` (None, or ``part``, ``trials`` and ``applied``: in how many
         trials the shoe had an expert plan to take it from), ``models`` (the checkpoint

@@ -14,7 +14,8 @@ model:
   input_mode: shoe_crop
   crop_m: 0.36
   depth_range_m: 0.25
-dataset: data/ptpnet_clear
+  readout: avg
+dataset: data/ptpnet_template
 train_split: train
 val_splits:
 - held_out_instances
@@ -48,17 +49,18 @@ loss:
   rotation_weight: 1.0
   waypoint_weights: null
 subset_fraction: 1.0
-init_from: runs/ptpnet_wide/best.pt
-lr: 0.0005
+family_repeat:
+  boot: 2
+init_from: runs/ptpnet_clear
+lr: 0.00015
 lr_milestones:
-- 3000
-- 4800
+- 5000
 lr_gamma: 0.3
 weight_decay: 0.0001
 batch_size: 32
 epochs: 1000
 max_steps: null
-max_minutes: 60
+max_minutes: 80
 seed: 0
 workers: 1
 device: auto
