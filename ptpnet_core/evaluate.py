@@ -866,6 +866,7 @@ def _parallel_trials(trajectory_file: Path, unet_file: Path | None, names: list[
     ``(seed, i)`` only)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     from tqdm import tqdm
 
@@ -875,13 +876,20 @@ def _parallel_trials(trajectory_file: Path, unet_file: Path | None, names: list[
     chunks = [list(range(k, n, step)) for k in range(min(step, n))]
     context = multiprocessing.get_context("spawn")
     records: list[dict] = []
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_start,
-                             initargs=(trajectory_file, unet_file, config)) as pool, \
-            tqdm(total=n, desc="eval", unit="trial", disable=not progress) as bar:
-        for part in pool.map(_worker_trials, [(names, n, seed, oracle, c) for c in chunks]):
-            records += part
-            bar.update(len(part))
-            bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+    try:
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_start,
+                                 initargs=(trajectory_file, unet_file, config)) as pool, \
+                tqdm(total=n, desc="eval", unit="trial", disable=not progress) as bar:
+            for part in pool.map(_worker_trials,
+                                 [(names, n, seed, oracle, c) for c in chunks]):
+                records += part
+                bar.update(len(part))
+                bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+    except BrokenProcessPool:
+        raise PtpnetError(f"an evaluation worker process died after {len(records)} of {n} "
+                          "trials (out of memory? a calling script without the "
+                          "`if __name__ == \"__main__\":` guard?); run again with fewer "
+                          "workers, or 1") from None
     return sorted(records, key=lambda r: r["index"])
 
 

@@ -429,6 +429,30 @@ def test_trials_shared_by_workers_are_the_trials_of_one_process(eval_config, tin
                  progress=False, workers=0)
 
 
+def test_a_script_without_the_main_guard_gets_a_clear_error(dataset_root, tiny_models,
+                                                              tmp_path):
+    # Spawned workers import the calling script again; without the guard each one tries to
+    # evaluate in turn and dies. The caller is told what happened, not handed a broken pool.
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from ptpnet_core.errors import PtpnetError\n"
+        "from ptpnet_core.evaluate import EvalConfig, evaluate\n"
+        f"config = EvalConfig(dataset={str(dataset_root)!r}, width=160, height=120)\n"
+        "try:\n"
+        f"    evaluate({str(tiny_models / 'ptpnet')!r}, {str(tiny_models / 'unet')!r}, n=2,\n"
+        "             config=config, progress=False, workers=2)\n"
+        "except PtpnetError as exc:\n"
+        "    print('error:', exc)\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=300)
+    assert "error: an evaluation worker process died after 0 of 2 trials" in out.stdout, \
+        out.stdout + out.stderr[-2000:]
+    assert "__main__" in out.stdout
+
+
 def test_a_part_of_the_trials_is_run_as_among_all(eval_config):
     setup = load_setup(eval_config)
     expert_S = _shoe_entry("pump_000", setup).expert_S
