@@ -38,9 +38,10 @@ manifest records, per shoe, which template it took (``template``) and the figure
 
 Measured on ``data/ptpnet_clear``'s boots (``docs/measurements.md``, session 19): three routes
 serve 29 of the 30 boots (boot_007's 19, boot_006's 8, boot_016's 2) in 2 min 53 s on two
-workers. The shipped PtPNet continued on them for 80 minutes picked 78 of 100 training-shoe
-trials against 72 (boots 10 / 20 against 8) but 158 of 200 held-out ones against 162: the
-held-out boot still needs a goal within a few millimetres. Not used by the shipped weights.
+workers. Run 3 of the PtPNet continued on them (run 4, the shipped weights since session 20;
+``models/ptpnet_compact/card.md``) picks 78 of 100 training-shoe trials against 72 (boots
+10 / 20 against 8), 325 of 400 on validation shoes against 309 (boots 46 / 80 against 31) and
+328 of 400 held-out ones against 323 (boots 13 / 36 against 5).
 """
 
 from __future__ import annotations
