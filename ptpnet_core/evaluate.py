@@ -70,7 +70,12 @@ from ptpnet_core.mask_completion import Completion, CompletionConfig
 from ptpnet_core.refine import RefineConfig, rejection
 from ptpnet_core.segment import Segmentation, ZoomConfig, segment_frame
 
-SHOE_SETS = ("held-out", "train", "scans")
+SHOE_SETS = ("held-out", "train", "validation", "scans")
+#: ``"validation"``: shoes for choosing between trained models by their picks, so that the
+#: held-out figures stay unused by that choice: this many new instances of every training
+#: family, from this seed on (above the training and held-out seeds of the dataset's splits).
+VALIDATION_FIRST_SEED = 200
+VALIDATION_PER_FAMILY = 4
 #: Parts of the prediction :func:`with_expert_part` can replace by the expert's (``ptpnet eval
 #: --oracle``): ``"goal"``, the last two waypoints (goal and lift); ``"approach"``, the others.
 ORACLE_PARTS = ("goal", "approach")
@@ -396,6 +401,17 @@ def shoe_set(name: str, setup: EvalSetup) -> list[str]:
                                                                               [])
     elif name == "train":
         names = list(setup.splits.get("train", []))
+    elif name == "validation":
+        from ptpnet_core.catalog import generated_name
+
+        families = setup.dataset_config.splits.train_families
+        names = [generated_name(family, seed) for seed in range(
+            VALIDATION_FIRST_SEED, VALIDATION_FIRST_SEED + VALIDATION_PER_FAMILY)
+            for family in families]
+        taken = sorted(set(names) & {n for split in setup.splits.values() for n in split})
+        if taken:
+            raise ConfigError(f"the validation shoes {taken} are in the dataset's splits; "
+                              f"validation needs shoes that no split uses")
     elif name == "scans":
         names = scan_names()
     else:

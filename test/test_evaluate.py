@@ -183,6 +183,17 @@ def test_shoe_sets_come_from_the_manifest(eval_config):
     assert shoe_set("held-out", setup) == ["sneaker_000"]
     assert shoe_set("train", setup) == ["pump_000"]
     assert shoe_set("scans", setup) == scan_names()
+    # Validation: new instances of every training family, in no split (here and in the
+    # default splits), and refused where a split holds one.
+    for where in (setup, load_setup(replace_dataset(eval_config))):
+        validation = shoe_set("validation", where)
+        families = where.dataset_config.splits.train_families
+        assert len(validation) == 4 * len(families) and "boot_200" in validation
+        assert {name.rsplit("_", 1)[0] for name in validation} == set(families)
+        assert not set(validation) & {n for split in where.splits.values() for n in split}
+    taken = replace(setup, splits={**setup.splits, "train": ["pump_000", "boot_200"]})
+    with pytest.raises(ConfigError, match=r"the validation shoes \['boot_200'\] are in"):
+        shoe_set("validation", taken)
     with pytest.raises(ConfigError, match=r"unknown shoe set 'test'"):
         shoe_set("test", setup)
     # Without a manifest the dataset config's splits decide: 34 training shoes, no scans in them.

@@ -21,8 +21,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "expert's trajectory.")
     p.add_argument("--model", type=Path, required=True, metavar="DIR",
                    help="PtPNet model folder holding model.pt (or a checkpoint file)")
-    p.add_argument("--shoes", choices=("held-out", "train", "scans"), default="held-out",
-                   help="which shoes (default held-out: the held-out instances and family)")
+    p.add_argument("--shoes", choices=("held-out", "train", "validation", "scans"),
+                   default="held-out",
+                   help="which shoes (default held-out: the held-out instances and family; "
+                        "validation: new instances of the training families, for choosing "
+                        "between trained models without the held-out shoes)")
     p.add_argument("--unet", type=Path, default=None, metavar="DIR",
                    help="UNet model folder (default models/unet)")
     p.add_argument("--n", type=int, default=50, metavar="N", help="trials (default 50)")
