@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, PtpnetError
 
 
@@ -43,12 +44,7 @@ def error_draws(n: int, translation_m: float, rotation_deg: float, seed: int = 0
     axes = rng.normal(size=(n, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     angles = np.radians(rng.normal(size=n) * rotation_deg)
-    K = np.zeros((n, 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
-    K -= np.swapaxes(K, 1, 2)
-    rotations = (np.eye(3) + np.sin(angles)[:, None, None] * K
-                 + (1 - np.cos(angles))[:, None, None] * K @ K)
-    return translations, rotations
+    return translations, se3.axis_angle_to_matrix(axes, angles)
 
 
 def moved_goals(T_S_E: np.ndarray, translations: np.ndarray, rotations: np.ndarray

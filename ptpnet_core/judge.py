@@ -409,12 +409,6 @@ def _axis_angle_between(a: np.ndarray, b: np.ndarray, fallback_axis: np.ndarray
     return axis / np.linalg.norm(axis), math.pi
 
 
-def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    """(3, 3) rotation by ``angle`` radians about the unit ``axis`` (Rodrigues)."""
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
-
-
 # ---------------------------------------------------------------------------------------------
 # The judge
 
@@ -655,7 +649,7 @@ class _Judgement:
                                          T_W_engage[:3, 0])
         n = max(1, math.ceil(full / _SWING_STEP_RAD))
         angles = full * np.arange(1, n + 1) / n
-        swings = np.stack([_axis_angle_matrix(axis, a) for a in angles])
+        swings = se3.axis_angle_to_matrix(axis, angles)
         T_W_hung = np.repeat(self.T_W_S[None], n, axis=0)
         T_W_hung[:, :3, :3] = swings @ self.T_W_S[:3, :3]
         T_W_hung[:, :3, 3] = (np.einsum("nij,j->ni", swings, self.T_W_S[:3, 3] - contact_W)

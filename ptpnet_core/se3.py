@@ -186,6 +186,17 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     return R
 
 
+def axis_angle_to_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(…, 3, 3) rotations by ``angle`` (…) radians about the unit ``axis`` (…, 3) (Rodrigues;
+    the two broadcast)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)[..., None, None]
+    K = np.zeros((*axis.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """(…) geodesic angle in radians of (…, 3, 3) rotations."""
     c = (np.trace(np.asarray(R, dtype=np.float64), axis1=-2, axis2=-1) - 1) / 2

@@ -121,3 +121,22 @@ def test_interpolation_is_geodesic():
         np.testing.assert_allclose(path[-1], Tb, atol=1e-9)
         steps = se3.rotation_angle(np.swapaxes(path[:-1, :3, :3], 1, 2) @ path[1:, :3, :3])
         np.testing.assert_allclose(steps, steps.mean(), atol=1e-7)  # constant angular speed
+
+
+def test_axis_angle_rotations_broadcast_and_match_the_axis_rotations():
+    angles = np.array([0.0, 0.3, -1.2, np.pi])
+    for axis, rot in (([1.0, 0, 0], se3.rot_x), ([0, 1.0, 0], se3.rot_y),
+                      ([0, 0, 1.0], se3.rot_z)):
+        R = se3.axis_angle_to_matrix(np.array(axis), angles)
+        assert R.shape == (4, 3, 3)
+        for a, r in zip(angles, R, strict=True):
+            np.testing.assert_allclose(r, rot(a), atol=1e-12)
+    rng = np.random.default_rng(0)
+    axes = rng.normal(size=(2, 5, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    turns = rng.uniform(-3, 3, size=(2, 5))
+    R = se3.axis_angle_to_matrix(axes, turns)
+    assert R.shape == (2, 5, 3, 3) and se3.is_rotation(R).all()
+    np.testing.assert_allclose(se3.rotation_angle(R), np.abs(turns), atol=1e-9)
+    # The axis is what the rotation leaves where it is.
+    np.testing.assert_allclose(np.einsum("...ij,...j->...i", R, axes), axes, atol=1e-12)
