@@ -953,13 +953,19 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
         unet_file = model_path(unet_ckpt, "unet")
     setup = load_setup(config)
     names = shoe_set(shoes, setup)
-    # Checked here, so that a wrong file is named before any worker starts.
-    trajectory_fn, mask_fn, refine_fn = _trial_functions(trajectory_file, unet_file, config,
-                                                         setup)
     if workers == 1 or n == 1:
+        trajectory_fn, mask_fn, refine_fn = _trial_functions(trajectory_file, unet_file,
+                                                             config, setup)
         records = run_trials(trajectory_fn, mask_fn, names, n, seed, config, setup, progress,
                              refine_fn=refine_fn, oracle=oracle)
     else:
+        # The files are checked here, so that a wrong one is named before any worker starts;
+        # the workers build the networks.
+        from ptpnet_core.checkpoint import load_checkpoint
+
+        load_checkpoint(trajectory_file, kind="ptpnet")
+        if unet_file is not None:
+            load_checkpoint(unet_file, kind="unet")
         records = _parallel_trials(trajectory_file, unet_file, names, n, seed, config, oracle,
                                    min(workers, n), progress)
     figures = summarise(records)

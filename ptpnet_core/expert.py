@@ -364,13 +364,26 @@ class ShoeChecker:
         """(M,) clearance in metres of (M, 4, 4) hook poses (negative = penetration)."""
         return self.collision.clearance(T_S_E)
 
+    def static_judge(self, shoe: Shoe, config: ExpertConfig):
+        """The shoe's ``goal_search.StaticJudge`` for ``config``'s lift and table, built once
+        and kept on this checker (the goal search judges its candidates with it)."""
+        from ptpnet_core.goal_search import StaticJudge
+
+        judge = self._searches.get("judge")
+        if judge is None or judge.params[0] != config.lift_height_m \
+                or judge.params[12] != config.table_z_m:
+            judge = StaticJudge.build(shoe, self.hook, self.judge_sdf, self.judge_config,
+                                      config.lift_height_m, config.table_z_m)
+            self._searches["judge"] = judge
+        return judge
+
     def goal_search(self, shoe: Shoe, config: ExpertConfig):
         """The ranked goal poses of ``shoe`` (``goal_search.search_goals``), searched once per
         goal annotation and search settings and kept on this checker.
 
         :raises ShoeFormatError: if the shoe's goal cannot define a pose.
         """
-        from ptpnet_core.goal_search import StaticJudge, search_goals
+        from ptpnet_core.goal_search import search_goals
 
         T_S_G = goal_pose(shoe)
         key = (T_S_G.tobytes(), config.goal_along_finger_m, config.goal_height_m,
@@ -378,13 +391,8 @@ class ShoeChecker:
                config.placement_yaw_error_deg, config.goal_capture_slack_m,
                config.clearance_margin_m, config.lift_height_m, config.table_z_m)
         if key not in self._searches:
-            judge = self._searches.get("judge")
-            if judge is None or judge.params[0] != config.lift_height_m \
-                    or judge.params[12] != config.table_z_m:
-                judge = StaticJudge.build(shoe, self.hook, self.judge_sdf, self.judge_config,
-                                          config.lift_height_m, config.table_z_m)
-                self._searches["judge"] = judge
-            self._searches[key] = search_goals(shoe, T_S_G, config, self.collision, judge)
+            self._searches[key] = search_goals(shoe, T_S_G, config, self.collision,
+                                               self.static_judge(shoe, config))
         return self._searches[key]
 
 

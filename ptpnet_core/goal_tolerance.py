@@ -85,7 +85,6 @@ def shoe_tolerance(shoe, config, translations: np.ndarray, rotations: np.ndarray
     :param config: the ``expert.ExpertConfig`` (its goal search and lift).
     """
     from ptpnet_core.expert import make_checker, searched_goals
-    from ptpnet_core.goal_search import StaticJudge
 
     checker = make_checker(shoe, config)
     config, search = searched_goals(shoe, config, checker)
@@ -94,10 +93,8 @@ def shoe_tolerance(shoe, config, translations: np.ndarray, rotations: np.ndarray
     if not search.candidates:
         row["reason"] = search.reason
         return row
-    judge = StaticJudge.build(shoe, checker.hook, checker.judge_sdf, checker.judge_config,
-                              config.lift_height_m, config.table_z_m)
-    tol = tolerance(judge, np.array([c.T_S_E for c in search.candidates]), translations,
-                    rotations)
+    tol = tolerance(checker.static_judge(shoe, config),
+                    np.array([c.T_S_E for c in search.candidates]), translations, rotations)
     best = int(np.argmax(tol))
     row["expert"] = {"tolerance": float(tol[0]), **_offsets(search.candidates[0])}
     row["best"] = {"tolerance": float(tol[best]), **_offsets(search.candidates[best])}
@@ -144,7 +141,7 @@ def main(argv=None) -> int:
         prog="python -m ptpnet_core.goal_tolerance",
         description="How many random goal errors each shoe's expert goal still picks through.")
     parser.add_argument("--shoes", nargs="+", default=["train"],
-                        help="shoe names, or one of the sets train / held-out (default train)")
+                        help="shoe names, or one of `ptpnet eval`'s shoe sets (default train)")
     parser.add_argument("--n-errors", type=int, default=200)
     parser.add_argument("--translation-mm", type=float, default=6.0,
                         help="standard deviation per axis (default 6)")
@@ -155,7 +152,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         names = args.shoes
-        if len(names) == 1 and names[0] in ("train", "held-out"):
+        from ptpnet_core.evaluate import SHOE_SETS
+
+        if len(names) == 1 and names[0] in SHOE_SETS:
             from ptpnet_core.evaluate import load_eval_config, load_setup, shoe_set
 
             names = shoe_set(names[0], load_setup(load_eval_config()))
