@@ -13,7 +13,8 @@ as target) on the training device → the network → the loss → one Adam step
 ``val_every_steps`` and at the end it validates on the held-out splits (loss, and for PtPNet the
 translation error in mm and rotation error in degrees of the SO(3)-projected prediction per
 waypoint; for the UNet the mean mask IoU) and writes ``latest.pt`` (everything needed to resume)
-and, when the validation loss improved, ``best.pt``. At the end ``model.pt`` (the best
+and, when the validation loss improved, ``best.pt`` (and, with ``snapshot_every_steps``, the
+weights of that step as ``step_NNNNNN.pt``). At the end ``model.pt`` (the best
 checkpoint, or the latest without validation data), ``card.md`` (data, figures, how to
 reproduce) and ``train_config.yaml`` are written. ``metrics.csv`` gets a row every
 ``log_every_steps`` and at every validation.
@@ -62,6 +63,11 @@ KINDS = ("ptpnet", "unet")
 DEVICES = ("auto", "cpu", "cuda")
 DDP_MODES = ("auto", "on", "off")
 LATEST, BEST, MODEL = "latest.pt", "best.pt", "model.pt"
+
+
+def snapshot_name(step: int) -> str:
+    """File name of the weights kept at ``step`` (``snapshot_every_steps``)."""
+    return f"step_{step:06d}.pt"
 STOP_REASONS = ("epochs", "max_steps", "max_minutes")
 METRICS_CSV = "metrics.csv"
 #: Columns of ``metrics.csv`` per kind. ``loss*`` are means over the training steps since the
@@ -154,6 +160,9 @@ class TrainConfig:
         initialise a process group from torchrun's environment, even for a world of one) or
         ``"off"``.
     :param val_every_steps: validate and write ``latest.pt`` every this many steps.
+    :param snapshot_every_steps: also keep the weights of every this many steps as
+        ``step_NNNNNN.pt`` (a multiple of ``val_every_steps``), to choose a step afterwards by
+        something the validation loss does not measure (picks on validation shoes); None: none.
     :param val_max_samples: validate on at most this many views (evenly spaced over the
         validation splits), or None for all.
     :param log_every_steps: write a ``metrics.csv`` row every this many steps.
@@ -185,6 +194,7 @@ class TrainConfig:
     threads: int | None = None
     ddp: str = "auto"
     val_every_steps: int = 500
+    snapshot_every_steps: int | None = None
     val_max_samples: int | None = 1024
     log_every_steps: int = 10
     progress: bool = True
@@ -266,6 +276,12 @@ class TrainConfig:
         _integer("threads", self.threads, 1, 1024, optional=True)
         _choice("ddp", self.ddp, DDP_MODES)
         _integer("val_every_steps", self.val_every_steps, 1)
+        _integer("snapshot_every_steps", self.snapshot_every_steps, 1, optional=True)
+        if self.snapshot_every_steps is not None \
+                and self.snapshot_every_steps % self.val_every_steps != 0:
+            raise ConfigError(f"train.snapshot_every_steps ({self.snapshot_every_steps}) must "
+                              f"be a multiple of val_every_steps ({self.val_every_steps}): "
+                              "snapshots are written when the run validates")
         _integer("val_max_samples", self.val_max_samples, 1, optional=True)
         _integer("log_every_steps", self.log_every_steps, 1)
         if not isinstance(self.progress, bool):
@@ -794,6 +810,10 @@ class _Run:
         if improved:
             save_checkpoint(self.out / BEST, self.model, self.config.model, self.step,
                             self._metrics(), self._extra(full=False))
+        every = self.config.snapshot_every_steps
+        if every is not None and self.step % every == 0:
+            save_checkpoint(self.out / snapshot_name(self.step), self.model, self.config.model,
+                            self.step, self._metrics(), self._extra(full=False))
 
     def write_row(self, val: dict[str, float]) -> None:
         columns = CSV_COLUMNS[self.config.kind]
@@ -928,6 +948,7 @@ class _Run:
             (self.out / "card.md").write_text(model_card(self.config, summary))
         summary["checkpoints"] = {name: str(self.out / name) for name in (LATEST, BEST, MODEL)
                                   if (self.out / name).is_file()}
+        summary["snapshots"] = sorted(str(p) for p in self.out.glob("step_*.pt"))
         return summary
 
 
@@ -978,7 +999,8 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False) -> dic
     :returns: a summary: ``kind``, ``out_dir``, ``stopped`` (``epochs``, ``max_steps`` or
         ``max_minutes``), ``steps``, ``epochs`` (fractional), ``seconds``, ``device``,
         ``world_size``, ``rank``, ``train_samples``, ``val_samples``, ``train`` (the last step's
-        loss parts), ``val`` (the last validation), ``best_val_loss``, ``checkpoints``.
+        loss parts), ``val`` (the last validation), ``best_val_loss``, ``checkpoints``,
+        ``snapshots`` (the ``step_NNNNNN.pt`` paths in the out folder).
     :raises ConfigError: if ``out_dir`` holds a run and ``resume`` is off, or ``resume`` is on
         and it holds none (or one of another model, batch size or world size); on a bad
         environment for DDP or CUDA.

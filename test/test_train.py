@@ -102,6 +102,8 @@ def test_config_errors_name_the_field(tmp_path):
         ({"lr_milestones": 5}, r"train\.lr_milestones must be a list of step counts"),
         ({"lr_gamma": 0.0}, r"train\.lr_gamma must be a number in \(0\.0, 1\.0\]"),
         ({"optimiser": "sgd"}, r"unknown keys \['optimiser'\]"),
+        ({"val_every_steps": 500, "snapshot_every_steps": 1200},
+         r"train\.snapshot_every_steps \(1200\) must be a multiple of val_every_steps \(500\)"),
     ]
     for change, message in cases:
         with pytest.raises(ConfigError, match=message):
@@ -312,6 +314,24 @@ def test_metrics_csv_and_files(dataset_root, tmp_path):
     assert reread == _config(dataset_root, max_steps=7, val_every_steps=3, log_every_steps=2)
     card = (tmp_path / "card.md").read_text()
     assert "ptpnet train ptpnet --config train_config.yaml" in card and "val_loss" in card
+
+
+def test_snapshots_keep_the_weights_of_their_steps(dataset_root, tmp_path):
+    # Every 4th step's weights stay on disk (the run validates every 2nd), so a step can be
+    # chosen afterwards by picks; each snapshot is the weights the run had at that step.
+    summary = train(_config(dataset_root, max_steps=9, val_every_steps=2,
+                            snapshot_every_steps=4), tmp_path / "snap")
+    names = sorted(p.name for p in (tmp_path / "snap").glob("step_*.pt"))
+    assert names == ["step_000004.pt", "step_000008.pt"]
+    assert summary["snapshots"] == [str(tmp_path / "snap" / n) for n in names]
+    # The same run stopped at step 8 has the eighth step's weights in latest.pt.
+    train(_config(dataset_root, max_steps=8, val_every_steps=2), tmp_path / "eight")
+    snap = load_checkpoint(tmp_path / "snap" / "step_000008.pt")
+    latest = load_checkpoint(tmp_path / "eight" / "latest.pt")
+    assert snap["step"] == 8 and "optimizer" not in snap["extra"]
+    for k, v in latest["state_dict"].items():
+        torch.testing.assert_close(snap["state_dict"][k], v)
+    assert not list((tmp_path / "eight").glob("step_*.pt"))
 
 
 @pytest.mark.parametrize("model", [TINY_PTPNET, TINY_CROP], ids=["full", "shoe_crop"])
