@@ -24,6 +24,9 @@ bench measures, from each frame's stamp (its ``camera_info`` carries it) to the 
   out of reach). A command the streamer does not answer within ``ACCEPT_WAIT_S`` (lost while
   the middleware was still matching the two ends: seen once, on a first run whose streamer
   spent 12 s compiling its kernels) is counted ``unanswered`` and the next trajectory is sent.
+  Nothing is sent before ``/joint_states`` has reached the bench: the graph is up once
+  ``sim_arm`` has a publisher, which can be before its first message, and a command sent then
+  was refused for want of a joint state and counted as a refusal.
 
 ``params`` repeats the ``--param`` overrides the nodes ran with.
 
@@ -90,7 +93,8 @@ def _trend(latencies: list[float]) -> dict:
 class ExecutionProbe:
     """The bench's stand-in for the coordinator: when to send the streamer a trajectory, and
     what came back. One command at a time; the next one once the streamer has finished with
-    it (refused, done or aborted) or has not answered within ``accept_wait_s``."""
+    it (refused, done or aborted) or has not answered within ``accept_wait_s``; none before
+    the arm has been heard (``arm_heard``), which the streamer needs to start from."""
 
     def __init__(self, accept_wait_s: float = ACCEPT_WAIT_S) -> None:
         self.accept_wait_s = accept_wait_s
@@ -99,9 +103,17 @@ class ExecutionProbe:
         self.first_setpoint_ms: list[float] = []
         self._sent_at: float | None = None   # while a command is out
         self._answered = False
+        self._arm_heard = False
+
+    def arm_heard(self) -> None:
+        """A ``/joint_states`` message arrived: commands may go out from now on."""
+        self._arm_heard = True
 
     def due(self, now_s: float) -> bool:
-        """Whether to send a command now: none is out, or the one out went unanswered."""
+        """Whether to send a command now: the arm has been heard, and none is out or the one
+        out went unanswered."""
+        if not self._arm_heard:
+            return False
         if self._sent_at is not None and not self._answered \
                 and now_s - self._sent_at > self.accept_wait_s:
             self.counts["unanswered"] += 1
@@ -145,12 +157,12 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     from geometry_msgs.msg import PoseArray
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    from sensor_msgs.msg import CameraInfo
+    from sensor_msgs.msg import CameraInfo, JointState
 
     from ptpnet_ros import motion_status as ms
     from ptpnet_ros import qos
     from ptpnet_ros.conversions import stamp_to_ns
-    from ptpnet_ros.trajectory_streamer import COMMAND_QOS
+    from ptpnet_ros.trajectory_streamer import COMMAND_QOS, JOINT_STATE_QOS
 
     say = progress or (lambda line: None)
     params: dict[str, list[str]] = {name: [] for name in BENCH_NODES}
@@ -219,6 +231,8 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         node.create_subscription(PoseArray, "/ptpnet/trajectory_robot", on_robot, qos.LATCHED)
         node.create_subscription(DiagnosticStatus, "/ptpnet/execution_status", on_status,
                                  qos.DIAGNOSTICS)
+        node.create_subscription(JointState, "/joint_states", lambda _msg: probe.arm_heard(),
+                                 JOINT_STATE_QOS)
         execute = node.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
 
         t0 = time.monotonic()

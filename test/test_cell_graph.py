@@ -160,6 +160,8 @@ def test_latency_bench_resends_a_command_the_streamer_never_answered():
     from ptpnet_ros.latency_bench import ExecutionProbe
 
     probe = ExecutionProbe(accept_wait_s=2.0)
+    assert not probe.due(0.0)                      # the streamer has no joint state to start from
+    probe.arm_heard()
     assert probe.due(0.0)
     probe.sent(0.0)
     assert not probe.due(1.9)                      # still waiting for an answer
