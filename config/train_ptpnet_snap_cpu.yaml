@@ -4,6 +4,8 @@
 # shoes (`ptpnet eval --shoes validation`) rather than by the validation loss, which run 4
 # showed flat within its noise (6.04–6.32 over 10 659 steps).
 # `ptpnet train ptpnet --config config/train_ptpnet_snap_cpu.yaml --out runs/ptpnet_snap`
+# Result (2026-12-25, 60 min, 5472 steps): validation seed 0 picks 159, 160, 162, 162 of 200 at
+# steps 1500, 3000, 4500, 5472 against run 4's 166; not kept (models/ptpnet_compact/card.md).
 kind: ptpnet
 
 dataset: data/ptpnet_template
@@ -28,7 +30,7 @@ weight_decay: 1.0e-4
 batch_size: 32
 epochs: 1000
 max_steps: null
-max_minutes: 70            # wall-clock budget of one invocation (`--max-minutes`)
+max_minutes: 60            # wall-clock budget of one invocation (`--max-minutes`)
 
 seed: 1
 workers: 1                 # data-loader processes per training process
