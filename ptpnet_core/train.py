@@ -63,11 +63,8 @@ KINDS = ("ptpnet", "unet")
 DEVICES = ("auto", "cpu", "cuda")
 DDP_MODES = ("auto", "on", "off")
 LATEST, BEST, MODEL = "latest.pt", "best.pt", "model.pt"
-
-
-def snapshot_name(step: int) -> str:
-    """File name of the weights kept at ``step`` (``snapshot_every_steps``)."""
-    return f"step_{step:06d}.pt"
+#: The weights kept at a step (``snapshot_every_steps``): ``SNAPSHOT.format(step)``.
+SNAPSHOT, SNAPSHOT_GLOB = "step_{:06d}.pt", "step_*.pt"
 STOP_REASONS = ("epochs", "max_steps", "max_minutes")
 METRICS_CSV = "metrics.csv"
 #: Columns of ``metrics.csv`` per kind. ``loss*`` are means over the training steps since the
@@ -812,7 +809,7 @@ class _Run:
                             self._metrics(), self._extra(full=False))
         every = self.config.snapshot_every_steps
         if every is not None and self.step % every == 0:
-            save_checkpoint(self.out / snapshot_name(self.step), self.model, self.config.model,
+            save_checkpoint(self.out / SNAPSHOT.format(self.step), self.model, self.config.model,
                             self.step, self._metrics(), self._extra(full=False))
 
     def write_row(self, val: dict[str, float]) -> None:
@@ -948,7 +945,7 @@ class _Run:
             (self.out / "card.md").write_text(model_card(self.config, summary))
         summary["checkpoints"] = {name: str(self.out / name) for name in (LATEST, BEST, MODEL)
                                   if (self.out / name).is_file()}
-        summary["snapshots"] = sorted(str(p) for p in self.out.glob("step_*.pt"))
+        summary["snapshots"] = sorted(str(p) for p in self.out.glob(SNAPSHOT_GLOB))
         return summary
 
 
