@@ -49,6 +49,7 @@ import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.hook import BEND, FINGER
+from ptpnet_core.judge import CAVITY_DIRECTIONS
 from ptpnet_core.sdf import sample_trilinear
 
 # Codes of static_verdicts, in the judge's order of checks; names for reasons.
@@ -67,6 +68,8 @@ ROBUST_PLACEMENTS = np.array(
 _HIT_M = 2e-4
 _MIN_STEP_M = 2e-4
 _MAX_TRACE_STEPS = 4000
+# The judge's cavity rays (a global array: numba compiles it in as a constant).
+_CAVITY_DIRS = np.array(list(CAVITY_DIRECTIONS.values()), dtype=np.float64)
 # The judge ignores ray hits closer than this to the origin (judge._RAY_START_M).
 _RAY_START_M = 1e-6
 # Deviation from the annotation: metres per radian of turn (a 5° turn ~ 4 mm of travel).
@@ -117,7 +120,9 @@ def _rotation(axis, angle):
 def _judge_static(T, grid, origin, h, lipschitz, centres, radius, catching, finger, tip, middle,
                   spacing, com, hull, params, out):
     """One candidate: ``T`` (4, 4) goal pose of E in S (the table z = 0, gravity −z), lifted
-    straight up. Writes (code, held finger length m, engagement height m) into ``out`` (3,).
+    straight up. Writes (code, held finger length m, engagement height m) into ``out[:3]``, and
+    for SLIDES the finger tip and the finger's direction in the hung shoe's frame into
+    ``out[3:6]`` and ``out[6:9]``.
 
     ``params``: lift_m, step_m, shoe_tolerance_m, table_tolerance_m, contact_tolerance_m,
     engage_normal_z, capture_height_m, capture_length_m, table_clearance_m, sin(slide angle),
@@ -142,17 +147,16 @@ def _judge_static(T, grid, origin, h, lipschitz, centres, radius, catching, fing
         if radius - _sdf(grid, origin, h, W[k]) > shoe_tol \
                 or radius - (W[k, 2] - table_z) > table_tol:
             return
-    # Cavity: catch point and finger tip in air, material along ±x, ±y, −z of S.
+    # Cavity: catch point and finger tip in air, material along the judge's CAVITY_DIRECTIONS.
     out[0] = NEAR_MISS
-    dirs = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, -1.0]])
     points = np.empty((2, 3))
     points[0] = t
     points[1] = W[tip]
     for j in range(2):
         if _sdf(grid, origin, h, points[j]) < 0:
             return
-        for d in range(5):
-            if _trace(grid, origin, h, lipschitz, points[j], dirs[d], ray_len) > ray_len:
+        for d in range(_CAVITY_DIRS.shape[0]):
+            if _trace(grid, origin, h, lipschitz, points[j], _CAVITY_DIRS[d], ray_len) > ray_len:
                 return
     # Lift: the first step at which a catching sphere touches material that faces down.
     out[0] = NO_ENGAGEMENT
@@ -264,7 +268,11 @@ def _judge_static(T, grid, origin, h, lipschitz, centres, radius, catching, fing
         for i in range(3):
             ahead[i] = Rs[0, i] * R[0, 0] + Rs[1, i] * R[1, 0] + Rs[2, i] * R[2, 0]
         if _trace(grid, origin, h, lipschitz, F[tip], ahead, cap_h) > cap_h:
+            # The caller checks this ray on the mesh: the grid misses edges thinner than a voxel.
             out[0] = SLIDES
+            for i in range(3):
+                out[3 + i] = F[tip, i]
+                out[6 + i] = ahead[i]
             return
     out[0] = PICKED
 
@@ -300,6 +308,7 @@ class StaticJudge:
     com: np.ndarray  # (3,) the shoe's centre of mass in S
     hull: np.ndarray  # (H, 3) convex-hull vertices of the mesh in S (the lowest points)
     params: np.ndarray
+    mesh: object  # the shoe's TriangleMesh in S, for the rays the grid cannot resolve
 
     @classmethod
     def build(cls, shoe, hook, grid, judge_config, lift_m: float,
@@ -332,7 +341,8 @@ class StaticJudge:
                            float(np.linalg.norm(hi - lo)), math.radians(1.0), table_z_m])
         return cls(grid, max(1.0, float(grid.lipschitz())), centres, float(radius),
                    np.isin(parts, (BEND, FINGER)), finger, tip, middle, spacing,
-                   np.asarray(mass_centre(shoe.mesh), dtype=np.float64), hull, params)
+                   np.asarray(mass_centre(shoe.mesh), dtype=np.float64), hull, params,
+                   shoe.mesh)
 
     @property
     def capture_length_m(self) -> float:
@@ -346,13 +356,22 @@ class StaticJudge:
             ``capture_height_m`` above it once the shoe hangs (0 when it does not get that
             far), and how far into the lift the hook engages (nan if it does not).
         """
+        from ptpnet_core.judge import cast_rays
+
         T = np.ascontiguousarray(np.asarray(T_S_E, dtype=np.float64).reshape(-1, 4, 4))
-        out = np.empty((len(T), 3))
+        out = np.empty((len(T), 9))
         g = self.grid
         _judge_static_many(T, g.values, g.origin, g.voxel_m, self.lipschitz, self.centres,
                            self.radius, self.catching, self.finger, self.tip, self.middle,
                            self.spacing, self.com, self.hull, self.params, out)
-        return out[:, 0].astype(np.int64), out[:, 1], out[:, 2]
+        codes = out[:, 0].astype(np.int64)
+        # The slide check's ray grazes the footbed or a tapering edge of the upper, which the
+        # grid's voxels can miss; the judge casts it on the mesh, and so does this.
+        slides = np.flatnonzero(codes == SLIDES)
+        if len(slides):
+            ahead = cast_rays(self.mesh, out[slides, 3:6], out[slides, 6:9])
+            codes[slides[ahead <= self.params[6]]] = PICKED
+        return codes, out[:, 1], out[:, 2]
 
 
 def trace_rays(grid, origins: np.ndarray, directions: np.ndarray, max_m: float) -> np.ndarray:

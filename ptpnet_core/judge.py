@@ -27,9 +27,9 @@ The criterion, in order (the first failure names the outcome):
    below the table top by more than ``table_tolerance_m`` (1 mm) → HITS_TABLE; whichever happens
    first along the path is reported.
 3. **End of approach.** The catch point and the finger tip must lie in air inside the shoe's
-   cavity: outside material, and rays from each along +x, −x, +y, −y and −z of S all hit the
-   shoe within its bounding-box diagonal (material on the sides and below) → else NEAR_MISS,
-   the paper's "near miss".
+   cavity: outside material, and rays from each along −x, +y, −y and −z of S all hit the shoe
+   within its bounding-box diagonal (material behind, on the sides and below;
+   ``CAVITY_DIRECTIONS``) → else NEAR_MISS, the paper's "near miss".
 4. **Lift and engagement.** Along the lift the shoe stays put until the bend or the finger
    first touches shoe material from below: a sphere whose clearance is at most
    ``contact_tolerance_m`` where the field's unit gradient, in W, has z < ``engage_normal_z``
@@ -82,6 +82,16 @@ _RISE_EPS_M = 1e-9
 _RAY_BLOCK_ELEMENTS = 2_000_000
 # The hanging shoe's swing is followed in steps this small to find where the hook stops it.
 _SWING_STEP_RAD = math.radians(1.0)
+
+#: The cavity test's rays, in S: at the end of the approach the catch point and the finger tip
+#: must meet shoe material behind them (toward the heel), on both sides and below. Not ahead
+#: (+x, toward the toe): a high heel's footbed falls 50-90 mm from the heel seat to the
+#: forefoot, so a level ray from its heel cup runs above the footbed and leaves over the toe
+#: box unless it grazes the footbed's crest, which at one heel-cup pose flipped the verdict ten
+#: times within +-15 mm of height (2026-12-25, docs/judge.md). Whether the hook then holds the
+#: shoe is the lift's, the hang's and the capture's to decide.
+CAVITY_DIRECTIONS = {"-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
+                     "-z": (0.0, 0.0, -1.0)}
 
 
 class Outcome(enum.Enum):
@@ -577,17 +587,15 @@ class _Judgement:
         T_S_E = self.T_S_W @ T_W_E
         points = {"catch point": T_S_E[:3, 3],
                   "finger tip": se3.transform_points(T_S_E, self.hook.finger_tip[None])[0]}
-        directions = {"+x": [1, 0, 0], "-x": [-1, 0, 0], "+y": [0, 1, 0], "-y": [0, -1, 0],
-                      "-z": [0, 0, -1]}
         problems = []
         for name, p in points.items():
             inside = float(np.asarray(self.sdf.query(p[None])).reshape(-1)[0])
             if inside < 0:
                 problems.append(f"the {name} is {-inside * 1000:.1f} mm inside material")
                 continue
-            dist = cast_rays(self.shoe.mesh, np.repeat(p[None], len(directions), axis=0),
-                             np.asarray(list(directions.values()), dtype=np.float64))
-            open_sides = [d for d, t in zip(directions, dist, strict=True)
+            dist = cast_rays(self.shoe.mesh, np.repeat(p[None], len(CAVITY_DIRECTIONS), axis=0),
+                             np.asarray(list(CAVITY_DIRECTIONS.values()), dtype=np.float64))
+            open_sides = [d for d, t in zip(CAVITY_DIRECTIONS, dist, strict=True)
                           if t > self.ray_length_m]
             if open_sides:
                 problems.append(f"the {name} at {_fmt_point(p)} in S has no shoe material "

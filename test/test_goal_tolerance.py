@@ -3,6 +3,7 @@ error-free goal keeps the search's verdict, and larger errors are tolerated less
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from ptpnet_core import goal_tolerance
 from ptpnet_core.errors import ConfigError
 from ptpnet_core.expert import load_expert_config
+from ptpnet_core.shoe import ShoeGoal
 from ptpnet_core.shoegen import make_shoe
 
 
@@ -80,13 +82,18 @@ def test_the_cli_reports_per_family_and_names_an_unknown_shoe(capsys):
 
 
 def test_narrow_openings_are_searched_as_the_expert_plans_them():
-    # high_heel_002 has no goal at the 4 mm margin and a few at the narrow 2 mm one, which the
-    # expert then plans with; high_heel_101 has none at either.
-    config = load_expert_config()
+    # Since the cavity test lost its ray toward the toe (docs/judge.md) every generated shoe has
+    # a goal at the 4 mm margin; a 15 mm one leaves high_heel_002 none, and the expert then
+    # plans at the narrow margin, here the usual 4 mm. A goal beside the shoe has none at all.
+    config = dataclasses.replace(load_expert_config(), clearance_margin_m=0.015,
+                                 narrow_clearance_margin_m=0.004)
     t, R = goal_tolerance.error_draws(20, 0.006, 4.0)
-    narrow = goal_tolerance.shoe_tolerance(make_shoe("high_heel", 2), config, t, R)
+    shoe = make_shoe("high_heel", 2)
+    narrow = goal_tolerance.shoe_tolerance(shoe, config, t, R)
     assert narrow["clearance_margin_m"] == pytest.approx(config.narrow_clearance_margin_m)
     assert narrow["candidates"] > 0 and narrow["expert"] is not None
-    none = goal_tolerance.shoe_tolerance(make_shoe("high_heel", 101), config, t, R)
+    _, hi = shoe.mesh.bounds()
+    beside = dataclasses.replace(shoe, goal=ShoeGoal([0.0, hi[1] + 0.06, 0.05], [1.0, 0, 0]))
+    none = goal_tolerance.shoe_tolerance(beside, config, t, R)
     assert none["candidates"] == 0 and none["expert"] is None and none["best"] is None
     assert "no goal pose among the" in none["reason"]

@@ -11,7 +11,7 @@ import pytest
 
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError
-from ptpnet_core.expert import load_expert_config, make_checker, plan_expert
+from ptpnet_core.expert import load_expert_config, make_checker, plan_expert, searched_goals
 from ptpnet_core.hook import load_hook
 from ptpnet_core.judge import (
     JudgeConfig,
@@ -118,6 +118,31 @@ def test_the_same_plan_shifted_sideways_misses(oxford, hook, config):
     assert v.outcome is Outcome.NEAR_MISS, v.message
     assert v.message.startswith("near miss: at the end of the approach the hook is not inside")
     assert "no shoe material along" in v.message and "+y" in v.message
+
+
+def test_a_hook_in_a_high_heels_heel_cup_is_inside_its_cavity_at_every_height(hook, config,
+                                                                             tmp_path_factory):
+    # The footbed falls away from the heel seat to the forefoot, so a level ray toward the toe
+    # leaves the shoe over the toe box or grazes the footbed, by turns as the height changes.
+    # The cavity test asks for material behind, on both sides and below: the verdict must not
+    # flip with the height while the hook stays in the heel cup.
+    shoe = make_shoe("high_heel", 0)
+    expert_config = load_expert_config()
+    checker = make_checker(shoe, expert_config, hook, cache_dir=tmp_path_factory.mktemp("sdf"))
+    goal = searched_goals(shoe, expert_config, checker)[1].candidates[0].T_S_E
+    toward_toe, outcomes = [], []
+    for dz in np.arange(-6.0, 6.5, 1.0) / 1000:
+        T = goal.copy()
+        T[2, 3] += dz
+        lift = T.copy()
+        lift[2, 3] += 0.2
+        v = judge_pick(shoe, np.eye(4), np.stack([T, lift]), hook, config, sdf=checker.judge_sdf)
+        outcomes.append(v.outcome)
+        toward_toe.append(cast_rays(shoe.mesh, T[None, :3, 3], np.array([[1.0, 0.0, 0.0]]))[0])
+    assert Outcome.NEAR_MISS not in outcomes, outcomes
+    assert outcomes.count(Outcome.PICKED) >= len(outcomes) // 2, outcomes
+    # The premise: at some of these heights the ray toward the toe meets nothing.
+    assert np.isinf(toward_toe).any() and np.isfinite(toward_toe).any(), toward_toe
 
 
 def test_a_plan_shifted_into_the_side_wall_penetrates(oxford, hook, config):
