@@ -51,22 +51,24 @@ loss:
 subset_fraction: 1.0
 family_repeat:
   boot: 2
-init_from: runs/ptpnet_clear
-lr: 0.00015
+  high_heel: 2
+init_from: runs/ptpnet_template
+lr: 0.0001
 lr_milestones:
-- 5000
+- 6000
 lr_gamma: 0.3
 weight_decay: 0.0001
 batch_size: 32
 epochs: 1000
 max_steps: null
-max_minutes: 80
-seed: 0
+max_minutes: 55
+seed: 2
 workers: 1
 device: auto
 threads: 1
 ddp: auto
 val_every_steps: 500
+snapshot_every_steps: 1500
 val_max_samples: 512
 log_every_steps: 10
 progress: true
