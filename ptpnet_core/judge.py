@@ -85,7 +85,7 @@ _SWING_STEP_RAD = math.radians(1.0)
 
 #: The cavity test's rays, in S: at the end of the approach the catch point and the finger tip
 #: must meet shoe material behind them (toward the heel), on both sides and below. Not ahead
-#: (+x, toward the toe): a high heel's footbed falls 50-90 mm from the heel seat to the
+#: (+x, toward the toe): a high heel's footbed falls from the heel seat, 70-95 mm up, to the
 #: forefoot, so a level ray from its heel cup runs above the footbed and leaves over the toe
 #: box unless it grazes the footbed's crest, which at one heel-cup pose flipped the verdict ten
 #: times within +-15 mm of height (2026-12-25, docs/judge.md). Whether the hook then holds the
