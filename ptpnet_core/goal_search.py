@@ -49,7 +49,7 @@ import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.hook import BEND, FINGER
-from ptpnet_core.judge import CAVITY_DIRECTIONS
+from ptpnet_core.judge import CAVITY_DIRECTIONS, cast_rays
 from ptpnet_core.sdf import sample_trilinear
 
 # Codes of static_verdicts, in the judge's order of checks; names for reasons.
@@ -356,8 +356,6 @@ class StaticJudge:
             ``capture_height_m`` above it once the shoe hangs (0 when it does not get that
             far), and how far into the lift the hook engages (nan if it does not).
         """
-        from ptpnet_core.judge import cast_rays
-
         T = np.ascontiguousarray(np.asarray(T_S_E, dtype=np.float64).reshape(-1, 4, 4))
         out = np.empty((len(T), 9))
         g = self.grid
