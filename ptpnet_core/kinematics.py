@@ -31,6 +31,15 @@ from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
 from ptpnet_core.paths import config_dir
 from ptpnet_core.se3 import is_rotation, make_transform, quaternion_to_matrix
 
+#: Default bound, metres, on how far the executed hook (E's origin, the finger tip, the shaft
+#: top) may stray from the planned piecewise path (:meth:`RobotModel.solve_trajectory_ik` and
+#: ``trajectory_streamer``'s ``max_deviation_m``). 1 mm, not the 5 mm the cell may allow: the
+#: refinement keeps 3 mm from the visible shoe and the judge forgives 2 mm inside it, so a
+#: 5 mm bound spends the whole margin. Of 158 held-out trials within the arm's reach whose plan
+#: picked (``ptpnet eval --execute``, seeds 0 and 1), the path the arm executed failed 25 at
+#: 5 mm (mostly penetrating the shoe), 5 at 2 mm and 1 at 1 mm (docs/measurements.md).
+DEFAULT_PATH_BOUND_M = 0.001
+
 _ROBOT_FIELDS = ("urdf", "base_frame", "flange_frame", "joint_names", "position_lower",
                  "position_upper", "max_velocity", "max_acceleration", "max_jerk", "home", "ik")
 _IK_FIELDS = ("max_iterations", "first_waypoint_iterations", "position_tolerance_m",
@@ -739,7 +748,7 @@ class RobotModel:
                         iterations, reason)
 
     def solve_trajectory_ik(self, waypoints_base: np.ndarray, q_start: np.ndarray,
-                            max_dev_m: float = 0.005) -> JointPath:
+                            max_dev_m: float = DEFAULT_PATH_BOUND_M) -> JointPath:
         """Joint path through the hook waypoints ``waypoints_base`` (N, 4, 4) T_base_E, the first
         seeded by ``q_start`` (6,) radians (the current joint state), each next one by the
         previous solution.

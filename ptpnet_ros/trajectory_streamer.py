@@ -48,6 +48,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_core.kinematics import DEFAULT_PATH_BOUND_M
 from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import ConversionError, pose_array_to_matrices, stamp_to_ns
@@ -82,9 +83,11 @@ class StreamerConfig:
     control_rate_hz: float = field(default=125.0, metadata={
         "description": "setpoint rate, Hz (the controller's update rate)",
         "range": (1.0, 1000.0)})
-    max_deviation_m: float = field(default=0.005, metadata={
-        "description": "largest distance, metres, of the hook's catch point from the planned "
-                       "piecewise-linear path that the IK densification and timing may leave",
+    max_deviation_m: float = field(default=DEFAULT_PATH_BOUND_M, metadata={
+        "description": "largest distance, metres, of the hook (its catch point, finger tip and "
+                       "shaft top) from the planned piecewise path that the IK densification "
+                       "and timing may leave; above ~2 mm the executed hook eats the "
+                       "refinement's clearance and penetrates shoes the plan picks",
         "range": (0.0001, 0.05)})
     joint_state_timeout_s: float = field(default=0.5, metadata={
         "description": "joint states older than this, seconds, are stale: a trajectory is "

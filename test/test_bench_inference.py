@@ -54,12 +54,15 @@ def test_bench_completion_times_the_completion_on_evaluation_frames():
 
 
 def test_bench_motion_times_the_networks_trajectories_beside_the_easy_one(monkeypatch):
-    # The synthetic trajectory needs no repair round; the network's are timed too, on held-out
-    # frames, and every frame is either timed or counted as out of the arm's reach.
+    # The synthetic trajectory is timed within the streamer's default path bound; the
+    # network's are timed too, on held-out frames, and every frame is either timed or counted
+    # as out of the arm's reach.
     from ptpnet_core.benchmarks import motion
+    from ptpnet_core.kinematics import DEFAULT_PATH_BOUND_M
 
     out = motion.run(argparse.Namespace(n=3, seed=0))
-    assert out["repetitions"] == 3 and out["repair_rounds"] == 0
+    assert out["repetitions"] == 3 and out["path_bound_m"] == DEFAULT_PATH_BOUND_M
+    assert 0 < out["max_deviation_m"] <= out["path_bound_m"]
     assert out["network_frames"] == 3
     assert out["network_timed"] + out["network_unreachable"] == 3
     if out["network_timed"]:

@@ -5,15 +5,17 @@ The trajectory (:func:`pick_waypoints`) approaches a shoe at (0.5, 0, 0) in base
 above, tipping the finger down to enter the collar and levelling it at the goal inside the heel,
 then lifts 0.2 m. Figures are the median and p95 over ``--n`` repetitions (default 50) of
 ``ik_ms``, ``timing_ms`` and ``total_ms`` (goal: total at most 10 ms), and the trajectory's
-``max_deviation_m`` (FK of the setpoints against the planned Cartesian path) and ``duration_s``.
+``max_deviation_m`` (FK of the setpoints against the planned Cartesian path, within
+``path_bound_m``: the streamer's default, ``kinematics.DEFAULT_PATH_BOUND_M``) and
+``duration_s``.
 
-That trajectory is an easy one: 11 dense points, no repair round. The network's trajectories
-are not, so the same work is also timed on them (``network_*``): the first ``--n`` (at most
-``NETWORK_FRAMES``) held-out frames that ``ptpnet eval --seed`` renders, PtPNet on the rendered
-mask, the depth-guided refinement, the camera pose of ``config/calibration.yaml``, each solved
-once from home. Frames whose trajectory the arm cannot reach are counted, not timed. Beside the
-planning times, ``network_path_duration_s_median`` is how long the arm takes for the hook path
-(the motion's duration after the transfer from home).
+That trajectory is an easy one: fewer dense points and repair rounds than the network's
+trajectories need, so the same work is also timed on them (``network_*``): the first ``--n``
+(at most ``NETWORK_FRAMES``) held-out frames that ``ptpnet eval --seed`` renders, PtPNet on
+the rendered mask, the depth-guided refinement, the camera pose of ``config/calibration.yaml``,
+each solved once from home. Frames whose trajectory the arm cannot reach are counted, not
+timed. Beside the planning times, ``network_path_duration_s_median`` is how long the arm takes
+for the hook path (the motion's duration after the transfer from home).
 """
 
 from __future__ import annotations
@@ -141,6 +143,7 @@ def run(args: argparse.Namespace) -> dict:
         figures[f"{name}_median"], figures[f"{name}_p95"] = _stats(values)
     figures.update({
         "goal_total_ms": GOAL_TOTAL_MS,
+        "path_bound_m": path.max_dev_m,
         "max_deviation_m": trajectory.max_deviation_m,
         "duration_s": trajectory.duration_s,
         "path_duration_s": trajectory.duration_s - trajectory.path_start_s,
