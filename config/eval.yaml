@@ -39,6 +39,14 @@ max_reach_m: 3.0             # predicted waypoints beyond this from the camera a
 judge_expert: true           # also judge the expert trajectory at each pose, as a reference
 device: cpu
 
+# The arm (`ptpnet eval --execute`, beyond the paper): also run each executed trajectory
+# through the cell's IK and ruckig timing from the robot's home and judge the path the arm
+# executes, as sim_arm does. Keep path_bound_m equal to config/trajectory_streamer.yaml's
+# max_deviation_m (a test checks).
+execute: false
+robot: robot.yaml
+path_bound_m: 0.001
+
 # Depth-guided clearance (ptpnet_core.refine; beyond the paper): before a prediction is
 # executed, its approach waypoints are pushed off the shoe surface the frame shows, as the
 # cell's inference node does (keep these equal to config/inference.yaml's refine: block; a test

@@ -50,7 +50,15 @@ objects),
 outline),
 ``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
 trials), ``expert`` (the reference), ``refinement`` (how many predictions the refinement
-moved, and by how much, and how many it rejected) and per-trial records.
+moved, and by how much, and how many it rejected), ``executed`` (with ``execute``: of the
+trials whose trajectory was executed, how many the arm's IK and timing ``refused``, and of the
+others the picks judged on the path the arm executes, beside ``plan_successes``, the picks the
+same trials' plans make; ``max_deviation_mm``, ``path_s_median``) and per-trial records.
+
+With ``execute`` (``ptpnet eval --execute``), each trajectory that step 4 executes also runs
+through the cell's arm: the streamer's IK and ruckig timing at ``path_bound_m`` from the robot's
+home, and the judge on the forward kinematics of every setpoint, as ``sim_arm`` judges a pick.
+Shoes the camera sees need not be within the arm's reach, so some trials are refused there.
 """
 
 from __future__ import annotations
@@ -219,6 +227,13 @@ class EvalConfig:
     :param zoom: the UNet's zoomed second pass on far shoes (``ptpnet_core.segment``; a mapping
         in the YAML), as the cell's ``segmentation`` node does. ``enabled: false``: one pass
         over the whole frame.
+    :param execute: also execute every trajectory on the arm and judge the path it executes
+        (:func:`execute_on_arm`), as the cell's ``sim_arm`` does; the success figures stay
+        those of the plan.
+    :param robot: the arm (``ptpnet_core.kinematics``), for ``execute``.
+    :param path_bound_m: the path bound of the IK densification and timing, for ``execute``
+        (keep it equal to ``config/trajectory_streamer.yaml``'s ``max_deviation_m``; a test
+        checks).
     :param base_dir: where the file names above are looked up (None: the config directory).
     :raises ConfigError: naming the bad field.
     """
@@ -246,6 +261,9 @@ class EvalConfig:
     refine: RefineConfig = field(default_factory=RefineConfig)
     completion: CompletionConfig = field(default_factory=CompletionConfig)
     zoom: ZoomConfig = field(default_factory=ZoomConfig)
+    execute: bool = False
+    robot: str = "robot.yaml"
+    path_bound_m: float = 0.001
     base_dir: str | None = None
 
     def __post_init__(self) -> None:
@@ -254,13 +272,13 @@ class EvalConfig:
             raise ConfigError(f"eval.dataset must be a folder or null, got {self.dataset!r}")
         if self.dataset is not None:
             object.__setattr__(self, "dataset", str(self.dataset))
-        for name in ("dataset_config", "camera", "calibration", "judge", "hook"):
+        for name in ("dataset_config", "camera", "calibration", "judge", "hook", "robot"):
             value = getattr(self, name)
             if not isinstance(value, str) or not value:
                 raise ConfigError(f"eval.{name} must be a file name, got {value!r}")
         _int("width", self.width, 16, 4096)
         _int("height", self.height, 16, 4096)
-        for name in ("depth_noise", "judge_expert"):
+        for name in ("depth_noise", "judge_expert", "execute"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"eval.{name} must be true or false, got "
                                   f"{getattr(self, name)!r}")
@@ -284,6 +302,7 @@ class EvalConfig:
         _num("table_resolution_m", self.table_resolution_m, 1e-4, 0.05)
         _num("mask_threshold", self.mask_threshold, 1e-6, 1 - 1e-6)
         _num("max_reach_m", self.max_reach_m, 0.1, 100.0)
+        _num("path_bound_m", self.path_bound_m, 1e-4, 0.05)
         if not isinstance(self.device, str) or not self.device:
             raise ConfigError(f"eval.device must be 'cpu' or 'cuda', got {self.device!r}")
         if not isinstance(self.refine, RefineConfig):
@@ -341,6 +360,8 @@ class EvalSetup:
     :param dataset_config: splits, planner and seed.
     :param manifest: the dataset's manifest, or None.
     :param splits: shoe names per split.
+    :param robot: the arm (``kinematics.RobotModel`` with the hook) when ``config.execute``,
+        else None.
     """
 
     camera: object
@@ -351,6 +372,7 @@ class EvalSetup:
     dataset_config: object
     manifest: object | None
     splits: dict[str, list[str]]
+    robot: object | None = None
 
 
 def load_setup(config: EvalConfig) -> EvalSetup:
@@ -364,7 +386,7 @@ def load_setup(config: EvalConfig) -> EvalSetup:
     from ptpnet_core.depth_model import DepthNoiseModel
     from ptpnet_core.hook import load_hook
     from ptpnet_core.judge import load_judge_config
-    from ptpnet_core.kinematics import load_calibration
+    from ptpnet_core.kinematics import RobotModel, load_calibration
     from ptpnet_core.paths import config_dir
     from ptpnet_core.splits import make_splits
 
@@ -382,11 +404,14 @@ def load_setup(config: EvalConfig) -> EvalSetup:
         manifest = load_manifest(config.dataset)
     splits = manifest.splits if manifest is not None \
         else make_splits(dataset_config.splits).to_dict()
+    hook = load_hook(base / config.hook)
+    robot = RobotModel.from_config(base / config.robot, hook=hook) if config.execute else None
     return EvalSetup(camera=camera, depth_noise=noise,
                      T_W_camera=load_calibration(base / config.calibration),
                      judge=load_judge_config(base / config.judge),
-                     hook=load_hook(base / config.hook), dataset_config=dataset_config,
-                     manifest=manifest, splits={k: list(v) for k, v in splits.items()})
+                     hook=hook, dataset_config=dataset_config,
+                     manifest=manifest, splits={k: list(v) for k, v in splits.items()},
+                     robot=robot)
 
 
 def shoe_set(name: str, setup: EvalSetup) -> list[str]:
@@ -593,7 +618,11 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
         or a prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
         ``max_shift_mm``, ``rejected``), ``oracle`` (with ``oracle``: whether the shoe had an
-        expert plan to take the part from).
+        expert plan to take the part from); with ``config.execute``, for every trajectory
+        that was executed: ``executed_outcome`` (the judge's verdict on the path the arm
+        executes, :func:`execute_on_arm`, or ``EXECUTION_REFUSED``), ``executed_message``
+        and, unless refused, ``executed_deviation_m`` and ``executed_path_s`` (how long the
+        hook path takes after the transfer from home).
     :param oracle: one of ``ORACLE_PARTS``, or None: that part of each prediction is replaced
         by the expert's at the same pose (:func:`with_expert_part`) before it is refined and
         executed; the errors stay the prediction's. Shoes without an expert plan keep the
@@ -602,8 +631,8 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         a part of the trials for one of several processes); None: all of them.
     :param shoe_cache: a dict to keep the shoes' meshes, grids and expert plans in across
         calls (None: a new one).
-    :raises ConfigError: for n < 1, no shoes, an unknown oracle part or an index outside
-        ``range(n)``.
+    :raises ConfigError: for n < 1, no shoes, an unknown oracle part, an index outside
+        ``range(n)``, or ``config.execute`` with a ``setup`` loaded without the arm.
     """
     from tqdm import tqdm
 
@@ -619,6 +648,9 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
     if any(not 0 <= i < n for i in indices):
         raise ConfigError(f"trial indices must lie in [0, {n}), got {list(indices)}")
     setup = load_setup(config) if setup is None else setup
+    if config.execute and setup.robot is None:
+        raise ConfigError("config.execute needs the arm: pass a setup loaded with it "
+                          "(load_setup(config)), or none")
     cache: dict[str, _ShoeCache] = {} if shoe_cache is None else shoe_cache
     records = []
     bar = tqdm(indices, desc="eval", unit="trial", disable=not progress)
@@ -693,6 +725,9 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
                                      sdf=entry.sdf)
                 verdict_outcome, success, message = verdict.outcome.value, verdict.success, \
                     verdict.message
+                if config.execute:
+                    _judge_executed(record, setup.T_W_camera @ executed_cam, shoe, T_W_shoe,
+                                    setup, config, entry.sdf)
         record.update(success=bool(success), outcome=verdict_outcome, message=message)
         if expert_cam is not None:
             if trajectory_cam is not None and trajectory_cam.shape == expert_cam.shape:
@@ -711,6 +746,45 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
     for record in records:
         record["plan_status"] = cache[record["shoe"]].plan_status
     return records
+
+
+#: ``executed_outcome`` of a trial whose trajectory the arm's IK or timing refused (out of
+#: reach, a joint limit, ...): the cell's streamer refuses it the same way.
+EXECUTION_REFUSED = "refused"
+
+
+def execute_on_arm(waypoints_W: np.ndarray, robot, path_bound_m: float,
+                   control_rate_hz: float = 125.0) -> tuple[np.ndarray, object]:
+    """The hook poses the arm executes for ``waypoints_W`` (N, 4, 4) T_base_E: the cell's
+    ``trajectory_streamer`` (IK from the robot's home, densified to ``path_bound_m``; ruckig
+    timing at ``control_rate_hz``) and ``sim_arm`` (forward kinematics of every setpoint, from
+    home through the lift).
+
+    :returns: ``(K, 4, 4)`` T_base_E per setpoint and the ``timing.TimedTrajectory``.
+    :raises PtpnetError: (``UnreachableError``, ``TimingError``) naming why the streamer would
+        refuse it.
+    """
+    from ptpnet_core.timing import time_joint_path
+
+    path = robot.solve_trajectory_ik(waypoints_W, robot.home, max_dev_m=path_bound_m)
+    trajectory = time_joint_path(path, robot.limits, control_rate_hz=control_rate_hz)
+    return robot.fk_batch(trajectory.positions), trajectory
+
+
+def _judge_executed(record: dict, waypoints_W: np.ndarray, shoe, T_W_shoe: np.ndarray,
+                    setup: EvalSetup, config: EvalConfig, sdf) -> None:
+    """Fill ``record``'s ``executed_*`` fields (:func:`run_trials`)."""
+    from ptpnet_core.judge import judge_pick
+
+    try:
+        path_W, trajectory = execute_on_arm(waypoints_W, setup.robot, config.path_bound_m)
+    except PtpnetError as exc:
+        record.update(executed_outcome=EXECUTION_REFUSED, executed_message=str(exc))
+        return
+    verdict = judge_pick(shoe, T_W_shoe, path_W, setup.hook, setup.judge, sdf=sdf)
+    record.update(executed_outcome=verdict.outcome.value, executed_message=verdict.message,
+                  executed_deviation_m=float(trajectory.max_deviation_m),
+                  executed_path_s=float(trajectory.duration_s - trajectory.path_start_s))
 
 
 def rate_figures(successes: int, n: int) -> dict:
@@ -801,7 +875,30 @@ def summarise(records: list[dict]) -> dict:
             "rejected": sum(bool(r.get("rejected")) for r in refined),
             "max_shift_mm_median": float(np.median([r["max_shift_mm"] for r in moved]))
             if moved else None}
+    figures["executed"] = _executed_figures(records)
     figures["plans"] = {r["shoe"]: r["plan_status"] for r in records if "plan_status" in r}
+    return figures
+
+
+def _executed_figures(records: list[dict]) -> dict | None:
+    """``executed`` of :func:`summarise`: None unless trials were executed on the arm."""
+    from ptpnet_core.judge import Outcome
+
+    executed = [r for r in records if r.get("executed_outcome") is not None]
+    if not executed:
+        return None
+    reached = [r for r in executed if r["executed_outcome"] != EXECUTION_REFUSED]
+    picked = sum(r["executed_outcome"] == Outcome.PICKED.value for r in reached)
+    figures = {"trials": len(executed), "refused": len(executed) - len(reached),
+               "reached": len(reached)}
+    if reached:
+        figures.update(rate_figures(picked, len(reached)))
+        figures.update(
+            plan_successes=sum(r["success"] for r in reached),
+            outcomes={o.value: sum(r["executed_outcome"] == o.value for r in reached)
+                      for o in Outcome},
+            max_deviation_mm=1e3 * max(r["executed_deviation_m"] for r in reached),
+            path_s_median=float(np.median([r["executed_path_s"] for r in reached])))
     return figures
 
 
@@ -980,6 +1077,7 @@ def evaluate(ptpnet_ckpt: str | Path, unet_ckpt: str | Path | None, shoes: str =
             r[name] = None if values is None else [v * scale for v in values]
     figures.update(shoes=shoes, shoe_names=list(names), seed=seed, gt_mask=gt_mask,
                    refine=config.refine.enabled,
+                   path_bound_m=config.path_bound_m if config.execute else None,
                    completion=None if gt_mask else config.completion.enabled,
                    zoom=None if gt_mask else config.zoom.enabled,
                    models={"ptpnet": str(trajectory_file),

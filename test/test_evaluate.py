@@ -114,6 +114,20 @@ def test_shipped_config_and_errors_name_the_field():
             EvalConfig.from_dict(change)
     with pytest.raises(ConfigError, match=r"unknown keys \['trials'\]"):
         EvalConfig.from_dict({"trials": 3})
+    with pytest.raises(ConfigError, match=r"eval\.path_bound_m must be"):
+        EvalConfig.from_dict({"path_bound_m": 0.0})
+    with pytest.raises(ConfigError, match=r"eval\.execute must be true or false"):
+        EvalConfig.from_dict({"execute": 1})
+
+
+def test_the_executed_path_is_bounded_as_the_cells_streamer_bounds_it():
+    # `ptpnet eval --execute` stands for the cell's arm only if it times the path as the
+    # streamer does.
+    from ptpnet_core.kinematics import DEFAULT_PATH_BOUND_M
+    from ptpnet_ros.params import load_params_file
+
+    streamer = load_params_file(config_dir() / "trajectory_streamer.yaml", "trajectory_streamer")
+    assert load_eval_config().path_bound_m == streamer["max_deviation_m"] == DEFAULT_PATH_BOUND_M
 
 
 def test_placements_are_upright_in_view_and_in_the_depth_band():
@@ -260,6 +274,47 @@ def test_the_oracle_diagnostic_replaces_the_part_it_names(eval_config):
     np.testing.assert_array_equal(with_expert_part(T, 2 * T, "goal")[:7], T[:7])
     np.testing.assert_array_equal(with_expert_part(T, 2 * T, "goal")[7:], 2 * T[7:])
     np.testing.assert_array_equal(with_expert_part(T, 2 * T, "approach")[:7], 2 * T[:7])
+
+
+def test_execute_judges_the_path_the_arm_executes(eval_config):
+    # The expert's plan as the policy, run through the arm's IK and timing: where the arm
+    # reaches the shoe, the executed path stays within the path bound of the plan and picks as
+    # the plan does; trial 1's placement is out of the arm's reach, so the IK refuses it and
+    # says why, and it counts apart. With a loose 2 cm bound the executed hook strays into the
+    # shoe on trial 3, which the plan picks: the bound is what keeps the refinement's 3 mm
+    # clearance and the judge's 2 mm tolerance from being spent on the way.
+    config = replace(eval_config, execute=True)
+    setup = load_setup(config)
+    assert setup.robot is not None and load_setup(eval_config).robot is None
+    expert_S = _shoe_entry("pump_000", setup).expert_S
+
+    def oracle(frame, mask):
+        return frame.T_camera_shoe @ expert_S
+
+    records = run_trials(oracle, None, ["pump_000"], 6, 7, config, setup, progress=False,
+                         indices=[0, 1, 3])
+    assert [r["outcome"] for r in records] == ["picked"] * 3
+    assert [r["executed_outcome"] for r in records] == ["picked", "refused", "picked"]
+    assert "waypoint 0" in records[1]["executed_message"], records[1]["executed_message"]
+    for r in (records[0], records[2]):
+        assert 0.0 < r["executed_deviation_m"] <= config.path_bound_m
+        assert r["executed_path_s"] > 1.0
+    figures = summarise(records)["executed"]
+    assert (figures["trials"], figures["refused"], figures["reached"]) == (3, 1, 2)
+    assert figures["successes"] == figures["plan_successes"] == 2
+    assert figures["max_deviation_mm"] <= 1e3 * config.path_bound_m
+    assert summarise(run_trials(oracle, None, ["pump_000"], 6, 7, eval_config, setup,
+                                progress=False, indices=[0]))["executed"] is None
+    with pytest.raises(ConfigError, match=r"config\.execute needs the arm"):
+        run_trials(oracle, None, ["pump_000"], 6, 7, config, load_setup(eval_config),
+                   progress=False, indices=[0])
+
+    loose = replace(config, path_bound_m=0.02)
+    strayed = run_trials(oracle, None, ["pump_000"], 6, 7, loose, setup, progress=False,
+                         indices=[3])[0]
+    assert strayed["outcome"] == "picked"
+    assert strayed["executed_outcome"] == "penetrates_shoe", strayed["executed_message"]
+    assert strayed["executed_deviation_m"] > 0.005
 
 
 def test_an_oracle_policy_picks_every_time(eval_config):

@@ -47,6 +47,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "same pose before refining and judging it, to see how many picks that "
                         "part made perfect would give (the expert sees the whole shoe; shoes "
                         "without an expert plan keep the prediction)")
+    p.add_argument("--execute", action="store_true",
+                   help="also run each trajectory through the cell's arm (the streamer's IK "
+                        "and ruckig timing at config/eval.yaml's path_bound_m, from the robot's "
+                        "home) and judge the path it executes, as sim_arm does: the offline "
+                        "figure of the cell's picks (trials out of the arm's reach are counted "
+                        "as refused)")
     p.add_argument("--config", type=Path, default=None, metavar="YAML",
                    help="evaluation settings (default config/eval.yaml)")
     p.add_argument("--device", default=None, help="cpu or cuda (default from the config)")
@@ -78,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
         config = replace(config, completion=replace(config.completion, enabled=False))
     if args.no_zoom:
         config = replace(config, zoom=replace(config.zoom, enabled=False))
+    if args.execute:
+        config = replace(config, execute=True)
     unet = None if args.gt_mask else (args.unet or models_dir() / "unet")
     figures = evaluate(args.model, unet, shoes=args.shoes, n=args.n, seed=args.seed,
                        config=config, gt_mask=args.gt_mask, oracle=args.oracle,
@@ -119,4 +127,14 @@ def run(args: argparse.Namespace) -> int:
               f"{refined['still_short']} still short")
     if figures["expert"] is not None:
         print(f"expert trajectory at the same poses: {_fmt_rate(figures['expert'])}")
+    executed = figures["executed"]
+    if executed is not None:
+        line = (f"executed on the arm (path bound {1e3 * figures['path_bound_m']:g} mm): "
+                f"{executed['refused']} of {executed['trials']} refused (out of reach)")
+        if executed["reached"]:
+            line += (f"; of the other {executed['reached']}, {_fmt_rate(executed)} picked "
+                     f"as executed against {executed['plan_successes']} as planned; path "
+                     f"within {executed['max_deviation_mm']:.2f} mm of the plan, hook path "
+                     f"{executed['path_s_median']:.1f} s median")
+        print(line)
     return 0
