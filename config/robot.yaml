@@ -38,5 +38,5 @@ ik:
   rotation_tolerance_deg: 0.2     # success bound on E's rotation error
   max_joint_step_rad: 0.5         # larger joint jump between dense path points = branch flip
   min_segment_m: 0.0005           # do not subdivide path steps below this (0.1 m per radian)
-  densify_share: 0.5              # share of the 5 mm path bound for joint-space lines (rest: timing)
+  densify_share: 0.65             # share of the path bound for joint-space lines (rest: timing)
   first_waypoint_restarts: 8      # perturbed seeds tried when the first waypoint fails from q_start

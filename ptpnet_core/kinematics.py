@@ -37,7 +37,7 @@ from ptpnet_core.se3 import is_rotation, make_transform, quaternion_to_matrix
 #: refinement keeps 3 mm from the visible shoe and the judge forgives 2 mm inside it, so a
 #: 5 mm bound spends the whole margin. Of 158 held-out trials within the arm's reach whose plan
 #: picked (``ptpnet eval --execute``, seeds 0 and 1), the path the arm executed failed 25 at
-#: 5 mm (mostly penetrating the shoe), 5 at 2 mm and 1 at 1 mm (docs/measurements.md).
+#: 5 mm (mostly penetrating the shoe), 3 at 1.5 mm and none at 1 mm (docs/measurements.md).
 DEFAULT_PATH_BOUND_M = 0.001
 
 _ROBOT_FIELDS = ("urdf", "base_frame", "flange_frame", "joint_names", "position_lower",
@@ -146,7 +146,10 @@ class IKSettings:
         the solution nearest the start state wins.
     :param densify_share: share of the path's deviation bound that the joint-space lines
         between dense points may use; the rest is left to the timing, whose pass-through
-        motion rounds the path a little more.
+        motion rounds the path a little more. 0.65 (0.5 before the 1 mm bound): with the
+        chord's sag counted, the IK's lines hold more tightly than they did, and the timing's
+        rest was spent in more rounds of slowing down (the synthetic pick 7.4 against 4.3 ms
+        at 0.8, 5.1 ms at 0.65, with the same picks; docs/measurements.md).
     """
 
     max_iterations: int = 60
@@ -155,7 +158,7 @@ class IKSettings:
     rotation_tolerance_deg: float = 0.2
     max_joint_step_rad: float = 0.5
     min_segment_m: float = 0.0005
-    densify_share: float = 0.5
+    densify_share: float = 0.65
     first_waypoint_restarts: int = 8
 
     def __post_init__(self) -> None:
@@ -426,6 +429,7 @@ class RobotModel:
             raise ConfigError(f"tool_points_E must be (P, 3) finite points, got shape "
                               f"{points.shape}")
         self.tool_points_E = np.ascontiguousarray(points)
+        self._tool_radius = float(np.linalg.norm(points, axis=1).max())
 
         flange = model.frames[model.getFrameId(flange_frame)]
         self.tool_frame_id = model.addFrame(pin.Frame(
@@ -811,8 +815,12 @@ class RobotModel:
                         why = (f"joint {self.joint_names[j]} jumps {jump[j]:.2f} rad between "
                                f"consecutive path points (an IK branch flip or a singularity)")
                     else:
+                        # Measured against the step's chord, which the plan's turning tool
+                        # points leave by up to r·θ²/8: that sag counts against the bound too
+                        # (at a 1 mm bound it is a fair part of it, and the timing, which
+                        # measures against the plan itself, refused such paths "even at rest").
                         dev = self._step_deviation(q_prev, result.q, fractions, T_prev,
-                                                   T_new)
+                                                   T_new) + self._chord_sag(T_prev, T_new)
                         if dev > line_bound:
                             why = (f"the joint motion leaves the planned path by "
                                    f"{dev * 1000:.1f} mm (limit {line_bound * 1000:.1f} mm)")
@@ -847,6 +855,14 @@ class RobotModel:
         a = pts @ T_a[:3, :3].T + T_a[:3, 3]
         b = pts @ T_b[:3, :3].T + T_b[:3, 3]
         return float(_distance_to_segments(p, a, b).max())
+
+    def _chord_sag(self, T_a: np.ndarray, T_b: np.ndarray) -> float:
+        """How far the chord from T_a to T_b lies, at most, from the planned motion of any tool
+        point between them (rotation at a constant rate: r·θ²/8 for a point r from E's
+        origin turning by θ)."""
+        cos = (np.trace(T_a[:3, :3].T @ T_b[:3, :3]) - 1.0) / 2.0
+        angle = math.acos(min(1.0, max(-1.0, cos)))
+        return self._tool_radius * angle * angle / 8.0
 
     def _step_deviation(self, q_a: np.ndarray, q_b: np.ndarray, fractions: np.ndarray,
                         T_a: np.ndarray, T_b: np.ndarray) -> float:

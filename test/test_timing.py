@@ -448,3 +448,39 @@ def test_timing_errors_name_the_problem(robot, path):
     detour[len(detour) // 2] += 0.3
     with pytest.raises(TimingError, match=r"leaves the planned Cartesian path by \d+\.\d+ mm"):
         time_joint_path(replace(path, positions=detour), robot.limits, RATE)
+
+
+def test_approaches_that_turn_the_hook_are_timed_within_a_1_mm_bound(robot, monkeypatch):
+    # The hook turning on the way in (up to ±34° about z and ±23° about x per waypoint): its
+    # finger tip and shaft top swing along arcs that leave the chord of a dense step by r·θ²/8.
+    # The IK counts that sag against its share of the bound; measured against the chord
+    # alone, the joint lines looked tight and the timing, which measures against the plan,
+    # refused such paths "even at rest" (11 of 40 such approaches at 1 mm).
+    from ptpnet_core.se3 import rot_x
+
+    rng = np.random.default_rng(0)
+    base = pick_waypoints()
+    approaches = []
+    for _ in range(8):
+        W = base.copy()
+        for i in range(1, 7):
+            W[i, :3, :3] = W[i, :3, :3] @ rot_z(rng.uniform(-0.6, 0.6)) @ rot_x(
+                rng.uniform(-0.4, 0.4))
+        approaches.append(W)
+
+    def time_all():
+        refused = 0
+        for W in approaches:
+            path = robot.solve_trajectory_ik(W, robot.home, max_dev_m=0.001)
+            try:
+                timed = time_joint_path(path, robot.limits, RATE)
+            except TimingError:
+                refused += 1
+                continue
+            assert timed.max_deviation_m <= 0.001
+        return refused
+
+    assert time_all() == 0
+    # Without the sag the same approaches are refused: the check above can fail.
+    monkeypatch.setattr(robot, "_chord_sag", lambda T_a, T_b: 0.0)
+    assert time_all() > 0
