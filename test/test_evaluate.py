@@ -556,7 +556,7 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     config["refine"] = asdict(config["refine"])
     config["completion"] = asdict(config["completion"])
     config["zoom"] = asdict(config["zoom"])
-    for key in ("camera", "calibration", "judge", "hook", "dataset_config"):
+    for key in ("camera", "calibration", "judge", "hook", "dataset_config", "robot"):
         config[key] = str(config_dir() / config[key])
     path = tmp_path / "eval.yaml"
     path.write_text(yaml.safe_dump(config))
@@ -581,6 +581,13 @@ def test_eval_verb(eval_config, tiny_models, tmp_path, capsys):
     assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "1",
                  "--gt-mask", "--config", str(path), "--oracle", "approach"]) == 0
     assert "oracle: the expert's approach in 1 of 1 trials" in capsys.readouterr().out
+    # On the arm: the tiny network's goal at the camera is out of the UR5's reach.
+    assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--shoes", "train", "--n", "1",
+                 "--gt-mask", "--config", str(path), "--no-refine", "--execute", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["path_bound_m"] == 0.001
+    assert figures["executed"] == {"trials": 1, "refused": 1, "reached": 0}
+    assert "unreachable" in figures["trials"][0]["executed_message"]
     assert main(["eval", "--model", str(tiny_models / "ptpnet"), "--unet",
                  str(tiny_models / "unet"), "--shoes", "train", "--n", "1", "--config",
                  str(path), "--no-completion", "--no-zoom", "--json"]) == 0
