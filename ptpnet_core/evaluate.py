@@ -74,6 +74,7 @@ import numpy as np
 
 from ptpnet_core import se3
 from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
+from ptpnet_core.kinematics import DEFAULT_PATH_BOUND_M
 from ptpnet_core.mask_completion import Completion, CompletionConfig
 from ptpnet_core.refine import RefineConfig, rejection
 from ptpnet_core.segment import Segmentation, ZoomConfig, segment_frame
@@ -263,7 +264,7 @@ class EvalConfig:
     zoom: ZoomConfig = field(default_factory=ZoomConfig)
     execute: bool = False
     robot: str = "robot.yaml"
-    path_bound_m: float = 0.001
+    path_bound_m: float = DEFAULT_PATH_BOUND_M
     base_dir: str | None = None
 
     def __post_init__(self) -> None:

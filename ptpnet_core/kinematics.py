@@ -148,8 +148,9 @@ class IKSettings:
         between dense points may use; the rest is left to the timing, whose pass-through
         motion rounds the path a little more. 0.65 (0.5 before the 1 mm bound): with the
         chord's sag counted, the IK's lines hold more tightly than they did, and the timing's
-        rest was spent in more rounds of slowing down (the synthetic pick 7.4 against 4.3 ms
-        at 0.8, 5.1 ms at 0.65, with the same picks; docs/measurements.md).
+        rest was spent in more rounds of slowing down (IK + timing of the synthetic pick
+        7.4 ms at 0.5, 5.1 at 0.65, 4.3 at 0.8, with the same picks at 0.65;
+        docs/measurements.md).
     """
 
     max_iterations: int = 60
