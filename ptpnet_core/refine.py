@@ -130,6 +130,11 @@ class RefineConfig:
         "description": "how far the hook's surface may still pass inside a visible shoe point "
                        "after the refinement before the trajectory is rejected, metres",
         "range": (0.0, 0.05)})
+    fallback_routes: int = field(default=8, metadata={
+        "description": "where the refined prediction is rejected, this many training routes "
+                       "nearest its approach are tried at its goal, nearest first, and the "
+                       "first not rejected is executed (ptpnet_core.routes; needs routes.npz "
+                       "beside the model); 0: none", "range": (0, 1000)})
 
     def __post_init__(self) -> None:
         check_ranged_fields(self, "refine")
@@ -152,6 +157,11 @@ class Refinement:
     :param iterations: push rounds made.
     :param applied: whether the shifts were kept.
     :param reason: a sentence for the log.
+    :param route: the training shoe whose expert route replaced the prediction's approach
+        (``ptpnet_core.routes.refine_with_fallback``); "" for the prediction's own. The
+        shifts and intrusions are then those of the route.
+    :param routes_tried: fallback routes refined (0: the prediction was not rejected, or no
+        fallback was asked for).
     """
 
     trajectory: np.ndarray
@@ -161,6 +171,8 @@ class Refinement:
     iterations: int
     applied: bool
     reason: str
+    route: str = ""
+    routes_tried: int = 0
 
     @property
     def max_shift_m(self) -> float:
