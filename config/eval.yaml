@@ -70,6 +70,10 @@ refine:
   # not executed (outcome unsafe_approach; the inference node does not publish it).
   reject: true
   reject_penetration_m: 0.0
+  # Where it is rejected, the training experts' routes nearest its approach are tried at its
+  # goal, this many, nearest first (ptpnet_core.routes; the library is routes.npz beside the
+  # model); the first not rejected is executed. 0: none.
+  fallback_routes: 8
 
 # Depth-guided mask completion (ptpnet_core.mask_completion; beyond the paper): the UNet picks
 # which blob standing out of the table plane is the shoe and the depth gives its outline where

@@ -35,3 +35,7 @@ inference:
       # refined approach whose hook still passes more than this inside a visible shoe point.
       reject: true
       reject_penetration_m: 0.0
+      # Where it is rejected, the training experts' routes nearest its approach are tried at
+      # its goal, this many, nearest first (ptpnet_core.routes; the library is routes.npz beside
+      # the model); the first not rejected is published. 0: none.
+      fallback_routes: 8

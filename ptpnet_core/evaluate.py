@@ -22,7 +22,10 @@ working band of 40–100 cm):
    as the cell's ``inference`` node does; ``refine.enabled: false`` leaves it out) → W by
    ``T_W_camera`` → ``judge.densify_waypoints`` → ``judge.judge_pick``. A refined approach
    that still passes inside the visible shoe surface is not executed (``refine.reject``, as
-   the inference node does not publish it): outcome ``unsafe_approach``;
+   the inference node does not publish it): outcome ``unsafe_approach``, unless one of the
+   training experts' routes, tried at the predicted goal, clears it (``ptpnet_core.routes``,
+   ``refine.fallback_routes``; the library is ``routes.npz`` beside the checkpoint, none
+   without it);
 5. the errors of the network's prediction (before the refinement) against the expert's
    trajectory for the same shoe and pose (the expert plan in S mapped by ``T_camera_shoe``):
    per waypoint, the translation distance and the rotation angle; and, as a reference, the
@@ -49,11 +52,12 @@ objects),
 ``mask_completion`` (in how many frames the completion applied, and replaced the UNet's
 outline),
 ``translation_error_mm`` and ``rotation_error_deg`` (mean and median over all waypoints of all
-trials), ``expert`` (the reference), ``refinement`` (how many predictions the refinement
-moved, and by how much, and how many it rejected), ``executed`` (with ``execute``: of the
-trials whose trajectory was executed, how many the arm's IK and timing ``refused``, and of the
-others the picks judged on the path the arm executes, beside ``plan_successes``, the picks the
-same trials' plans make; ``max_deviation_mm``, ``path_s_median``) and per-trial records.
+trials), ``expert`` (the reference), ``refinement`` (how many predictions the refinement moved, and
+by how much, and how many it rejected; ``fallback``: in how many trials training routes were tried,
+how many were executed on one, and how many of those picked), ``executed`` (with ``execute``: of
+the trials whose trajectory was executed, how many the arm's IK and timing ``refused``, and of the
+others the picks judged on the path the arm executes, beside ``plan_successes``, the picks the same
+trials' plans make; ``max_deviation_mm``, ``path_s_median``) and per-trial records.
 
 With ``execute`` (``ptpnet eval --execute``), each trajectory that step 4 executes also runs
 through the cell's arm: the streamer's IK and ruckig timing at ``path_bound_m`` from the robot's
@@ -616,14 +620,15 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
         returns a ``Completion`` or ``Segmentation``: ``applied``, ``replaced``),
         ``translation_error_m`` and
         ``rotation_error_rad`` (per waypoint lists, None without a prediction or expert plan),
-        ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn``
-        or a prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
-        ``max_shift_mm``, ``rejected``), ``oracle`` (with ``oracle``: whether the shoe had an
-        expert plan to take the part from); with ``config.execute``, for every trajectory
-        that was executed: ``executed_outcome`` (the judge's verdict on the path the arm
-        executes, :func:`execute_on_arm`, or ``EXECUTION_REFUSED``), ``executed_message``
-        and, unless refused, ``executed_deviation_m`` and ``executed_path_s`` (how long the
-        hook path takes after the transfer from home).
+        ``expert_outcome`` (None when not judged), ``refinement`` (None without ``refine_fn`` or a
+        prediction, else ``applied``, ``intrusion_before_mm``, ``intrusion_after_mm``,
+        ``max_shift_mm``, ``rejected``, ``route`` (the training shoe whose route was executed
+        instead of the prediction's approach, or None), ``routes_tried``), ``oracle`` (with
+        ``oracle``: whether the shoe had an expert plan to take the part from); with
+        ``config.execute``, for every trajectory that was executed: ``executed_outcome`` (the
+        judge's verdict on the path the arm executes, :func:`execute_on_arm`, or
+        ``EXECUTION_REFUSED``), ``executed_message`` and, unless refused, ``executed_deviation_m``
+        and ``executed_path_s`` (how long the hook path takes after the transfer from home).
     :param oracle: one of ``ORACLE_PARTS``, or None: that part of each prediction is replaced
         by the expert's at the same pose (:func:`with_expert_part`) before it is refined and
         executed; the errors stay the prediction's. Shoes without an expert plan keep the
@@ -705,7 +710,9 @@ def run_trials(trajectory_fn: TrajectoryFn, mask_fn: MaskFn | None, shoe_names: 
                     "intrusion_before_mm": 1e3 * refinement.intrusion_before_m,
                     "intrusion_after_mm": 1e3 * refinement.intrusion_after_m,
                     "max_shift_mm": 1e3 * refinement.max_shift_m,
-                    "rejected": bool(unsafe)}
+                    "rejected": bool(unsafe),
+                    "route": refinement.route or None,
+                    "routes_tried": int(refinement.routes_tried)}
             reach = float(np.linalg.norm(executed_cam[:, :3, 3], axis=1).max())
             if reach > config.max_reach_m:
                 raise GeometryError(f"a predicted waypoint is {reach:.2f} m from the camera, "
@@ -876,6 +883,13 @@ def summarise(records: list[dict]) -> dict:
             "rejected": sum(bool(r.get("rejected")) for r in refined),
             "max_shift_mm_median": float(np.median([r["max_shift_mm"] for r in moved]))
             if moved else None}
+        # The training routes tried where the prediction was rejected (ptpnet_core.routes).
+        fell_back = [r for r in records if (r.get("refinement") or {}).get("routes_tried")]
+        routed = [r for r in fell_back if r["refinement"].get("route")]
+        figures["refinement"]["fallback"] = {
+            "trials": len(fell_back), "routed": len(routed),
+            "picked": sum(r["success"] for r in routed),
+            "routes": sorted({r["refinement"]["route"] for r in routed})}
     figures["executed"] = _executed_figures(records)
     figures["plans"] = {r["shoe"]: r["plan_status"] for r in records if "plan_status" in r}
     return figures
@@ -929,9 +943,10 @@ def _trial_functions(trajectory_file: Path, unet_file: Path | None, config: Eval
     """The trajectory, mask and refinement functions :func:`run_trials` calls for these models
     (``unet_file`` None: the rendered mask; the refinement None when ``config`` disables it)."""
     from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
-    from ptpnet_core.refine import refine_trajectory
+    from ptpnet_core.routes import library_beside, refine_with_fallback
 
     predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
+    library = library_beside(trajectory_file)
     mask_fn = None
     if unet_file is not None:
         segmenter = MaskPredictor.from_checkpoint(unet_file, config.device,
@@ -945,8 +960,8 @@ def _trial_functions(trajectory_file: Path, unet_file: Path | None, config: Eval
         return predictor.predict(frame.gray, frame.depth_m, mask, frame.camera.K)
 
     def refine_fn(trajectory_cam, frame, mask):
-        return refine_trajectory(trajectory_cam, frame.depth_m, mask, frame.camera.K,
-                                 setup.hook, config.refine)
+        return refine_with_fallback(trajectory_cam, frame.depth_m, mask, frame.camera.K,
+                                    setup.hook, config.refine, library)
 
     return trajectory_fn, mask_fn, refine_fn if config.refine.enabled else None
 

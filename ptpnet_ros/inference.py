@@ -19,6 +19,10 @@ approach still passes inside the visible shoe surface (``refine.reject``,
 ``refine.reject_penetration_m``; ``ptpnet_core.refine.rejection``) gets no trajectory: it would
 drive the hook into what the camera sees. It is logged, counted and reported on
 ``/ptpnet/trajectory_rejected``, where ``pick_coordinator`` hears why no trajectory comes.
+Before that, with a route library beside the model (``routes.npz``, ``ptpnet_core.routes``), the
+``refine.fallback_routes`` training routes nearest the rejected approach are tried at its goal,
+and the first that clears the visible surface is published instead (logged and counted as
+``frames_rerouted``).
 
 No backlog, ever: a frame that arrives while the network is busy replaces the one waiting in a
 one-slot mailbox (the replaced one is counted as dropped), and a worker thread runs the network
@@ -46,8 +50,9 @@ from ptpnet_core.errors import ConfigError, PtpnetError
 from ptpnet_core.hook import load_hook
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import TrajectoryPredictor
-from ptpnet_core.refine import RefineConfig, penetration_m, refine_trajectory, rejection
+from ptpnet_core.refine import RefineConfig, penetration_m, rejection
 from ptpnet_core.refine import warm_up as refine_warm_up
+from ptpnet_core.routes import library_beside, refine_with_fallback
 from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
@@ -157,6 +162,7 @@ class _Stats:
     received: int = 0
     processed: int = 0
     refined: int = 0
+    rerouted: int = 0
     rejected: int = 0
     errors: int = 0
     latencies_ms: list[float] = field(default_factory=list)
@@ -177,6 +183,7 @@ class InferenceNode(Node):
         torch.set_num_threads(self.config.threads)
         path = resolve_model_path(self.config.model_path, "ptpnet_compact/model.pt")
         self.predictor = TrajectoryPredictor.from_checkpoint(path, self.config.device)
+        self.routes = library_beside(path)
         self.training_camera = PinholeCamera.from_yaml(config_dir() / "camera.yaml")
         self.hook = load_hook(self.config.hook_config or None)
         # The refinement's kernels compile (or load from numba's cache) now, not on a frame.
@@ -237,6 +244,7 @@ class InferenceNode(Node):
             values = {
                 "frames_received": s.received, "frames_processed": s.processed,
                 "frames_refined": s.refined, "frames_rejected": s.rejected,
+                "frames_rerouted": s.rerouted,
                 "frames_replaced": self.mailbox.replaced, "errors": s.errors,
                 "latency_last_ms": s.last_latency_ms, "age_last_ms": s.last_age_ms,
                 "latency_mean_ms": float(np.mean(window)) if window else float("nan"),
@@ -288,9 +296,11 @@ class InferenceNode(Node):
         mask = msg_to_image(group["mask"], ("mono8",)) > 0
         camera = self._check_camera(info, gray.shape)
         T_camera_E = self.predictor.predict(gray, depth_m, mask, camera.K)
-        refinement = refine_trajectory(T_camera_E, depth_m, mask, camera.K, self.hook,
-                                       self.config.refine)
-        if refinement.applied:
+        refinement = refine_with_fallback(T_camera_E, depth_m, mask, camera.K, self.hook,
+                                          self.config.refine, self.routes)
+        if refinement.route:
+            self.log.report("rerouted", f"fallback: {refinement.reason}", level="info")
+        elif refinement.applied:
             self.log.report("refined", f"refinement: {refinement.reason}", level="info")
         T_camera_E = refinement.trajectory
         stamp = gray_msg.header.stamp
@@ -318,6 +328,7 @@ class InferenceNode(Node):
         with self._stats_lock:
             self.stats.processed += 1
             self.stats.refined += refinement.applied
+            self.stats.rerouted += bool(refinement.route)
             self.stats.last_latency_ms = latency_ms
             self.stats.last_age_ms = age_ns * 1e-6
             self.stats.latencies_ms.append(latency_ms)

@@ -367,10 +367,12 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     assert figures["successes"] == 0 and figures["translation_error_mm"]["mean"] < 1e-6
     assert records[0]["refinement"] == {"applied": True, "intrusion_before_mm": 4.0,
                                         "intrusion_after_mm": 0.0, "max_shift_mm": 100.0,
-                                        "rejected": False}
+                                        "rejected": False, "route": None, "routes_tried": 0}
     assert figures["refinement"] == {"trials": 2, "short_of_clearance": 2, "moved": 2,
                                      "still_short": 0, "rejected": 0,
-                                     "max_shift_mm_median": 100.0}
+                                     "max_shift_mm_median": 100.0,
+                                     "fallback": {"trials": 0, "routed": 0, "picked": 0,
+                                                  "routes": []}}
 
     # The oracle's own trajectory, but a refinement that leaves the hook 2 mm inside a visible
     # point (5 mm short of the 3 mm clearance): not executed, whatever the judge would say.
@@ -392,6 +394,26 @@ def test_an_oracle_policy_picks_every_time(eval_config):
     records = run_trials(oracle, None, ["pump_000"], 2, 7, lenient, setup, progress=False,
                          refine_fn=stays_inside)
     assert summarise(records)["successes"] == 2
+
+    # A fallback route in place of a rejected prediction (ptpnet_core.routes): the trial
+    # executes the route and the figures count it, beside one whose routes were refused too.
+    def reroutes(T, frame, mask):
+        return Refinement(T.copy(), np.zeros((len(T), 3)), 0.006, 0.0, 30, False, "rerouted",
+                          route="pump_007", routes_tried=3)
+
+    def refused_too(T, frame, mask):
+        return Refinement(T.copy(), np.zeros((len(T), 3)), 0.006, 0.005, 30, True, "short",
+                          routes_tried=8)
+
+    records = (run_trials(oracle, None, ["pump_000"], 1, 7, eval_config, setup,
+                          progress=False, refine_fn=reroutes)
+               + run_trials(oracle, None, ["pump_000"], 1, 8, eval_config, setup,
+                            progress=False, refine_fn=refused_too))
+    assert records[0]["refinement"]["route"] == "pump_007" and records[0]["success"]
+    assert records[1]["outcome"] == Outcome.UNSAFE_APPROACH.value
+    assert records[1]["refinement"]["routes_tried"] == 8
+    assert summarise(records)["refinement"]["fallback"] == {
+        "trials": 2, "routed": 1, "picked": 1, "routes": ["pump_007"]}
 
     records = run_trials(gives_up, lambda f: np.zeros_like(f.mask), ["pump_000"], 1, 7,
                          eval_config, setup, progress=False)

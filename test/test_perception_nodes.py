@@ -805,6 +805,50 @@ def test_inference_publishes_no_trajectory_whose_approach_stays_inside_the_shoe(
     rig.close()
 
 
+def test_inference_publishes_a_training_route_where_the_prediction_is_rejected(rig_of, frame,
+                                                                              tmp_path):
+    """With a route library beside the model, a rejected prediction (as above) is replaced by
+    the nearest training route, at the predicted goal, that clears the visible shoe: that is
+    published, logged and counted; nothing goes to /ptpnet/trajectory_rejected."""
+    from ptpnet_core.routes import ROUTES_FILE, RouteLibrary
+    from ptpnet_ros.inference import InferenceNode
+
+    T = through_the_shoe(frame)
+    clear = T.copy()
+    clear[:-2, 2, 3] -= 0.1  # the same goal; the approach 10 cm toward the camera
+    model = ptpnet_checkpoint(tmp_path / "p.pt")
+    RouteLibrary.from_trajectories(["sneaker_007"], ["sneaker"], clear[None]).save(
+        tmp_path / ROUTES_FILE)
+    rig = rig_of(InferenceNode, {"model_path": str(model), "log_period_s": 0.0,
+                                 "refine.max_shift_m": 0.0005,
+                                 "refine.max_goal_shift_m": 0.0005})
+    rig.node.predictor = FixedPredictor(T)
+    probe = InferenceProbe(rig)
+    rejected = rig.collect(DiagnosticStatus, "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
+    rig.wait_matched()
+    probe.send(frame, 0)
+    rig.spin_until(lambda: probe.trajectories, "the rerouted trajectory")
+    np.testing.assert_allclose(pose_array_to_matrices(probe.trajectories[0]), clear, atol=1e-6)
+    assert same_stamp(probe.trajectories[0].header.stamp, stamp(0))
+    assert rig.node.stats.rerouted == 1 and rig.node.stats.rejected == 0
+    assert "training route of sneaker_007" in rig.node.log.last["rerouted"]
+    assert not rejected
+    rig.close()
+    # With refine.fallback_routes 0 the same frame is rejected.
+    rig = rig_of(InferenceNode, {"model_path": str(model), "log_period_s": 0.0,
+                                 "refine.max_shift_m": 0.0005,
+                                 "refine.max_goal_shift_m": 0.0005,
+                                 "refine.fallback_routes": 0})
+    rig.node.predictor = FixedPredictor(T)
+    probe = InferenceProbe(rig)
+    rejected = rig.collect(DiagnosticStatus, "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
+    rig.wait_matched()
+    probe.send(frame, 0)
+    rig.spin_until(lambda: rejected, "the rejection")
+    assert rig.node.stats.rerouted == 0 and rig.node.stats.rejected == 1
+    rig.close()
+
+
 def test_inference_reports_an_empty_mask_and_carries_on(rig_of, frame, tmp_path):
     from ptpnet_ros.inference import InferenceNode
 

@@ -48,6 +48,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     template.add_argument("--max-templates", type=int, default=None, metavar="K",
                           help="shared routes per family at most (default 3)")
     template.set_defaults(func=run_template)
+    routes = verbs.add_parser(
+        "routes", help="the fallback route library of a dataset's training shoes",
+        description="Write each training shoe's expert trajectory, in the frame of its own "
+                    "goal, to a route library (ptpnet_core/routes.py): where a prediction's "
+                    "refined approach is rejected, the inference node and `ptpnet eval` try "
+                    "the nearest of these routes at the predicted goal. Put it beside the "
+                    "model it serves (models/ptpnet_compact/routes.npz).")
+    routes.add_argument("source", type=Path, metavar="DIR", help="a dataset directory")
+    routes.add_argument("--out", type=Path, required=True, metavar="FILE",
+                        help="the .npz to write (e.g. models/ptpnet_compact/routes.npz)")
+    routes.add_argument("--json", action="store_true", help="print the summary as JSON")
+    routes.set_defaults(func=run_routes)
     info = verbs.add_parser("info", help="counts per split and family, failures, size on disk")
     info.add_argument("root", type=Path, metavar="DIR", help="a dataset directory")
     info.add_argument("--json", action="store_true", help="print as JSON")
@@ -146,6 +158,26 @@ def run_template(args: argparse.Namespace) -> int:
                   "after_mm": " ".join(f"{v:.0f}" for v in s["spread_per_waypoint"]["after_mm"])}
                  for f, s in summary["families"].items()],
                 ["family", "templates", "shoes", "own_plan", "before_mm", "after_mm"])
+    return 0
+
+
+def run_routes(args: argparse.Namespace) -> int:
+    from collections import Counter
+
+    from ptpnet_core.cli.output import print_json
+    from ptpnet_core.dataset import load_manifest
+    from ptpnet_core.routes import RouteLibrary
+
+    library = RouteLibrary.from_manifest(load_manifest(args.source))
+    path = library.save(args.out)
+    summary = {"out": str(path), "routes": len(library), "waypoints": library.waypoints,
+               "per_family": dict(sorted(Counter(library.families).items())),
+               "bytes": path.stat().st_size}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{path}: {len(library)} training routes of {library.waypoints} waypoints ("
+              + ", ".join(f"{f} {c}" for f, c in summary["per_family"].items()) + ")")
     return 0
 
 
