@@ -269,6 +269,27 @@ def test_info_verb_prints_counts(tiny, capsys):
     assert "manifest.json is missing" in capsys.readouterr().err
 
 
+def test_routes_verb_writes_the_training_shoes_routes_in_their_goals_frame(tiny, capsys,
+                                                                          tmp_path):
+    from ptpnet_core import se3
+    from ptpnet_core.cli import main
+    from ptpnet_core.routes import RouteLibrary
+
+    root, _, manifest = tiny
+    out = tmp_path / "models" / "routes.npz"
+    assert main(["dataset", "routes", str(root), "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    trained = manifest.shoes_in("train")
+    assert summary["routes"] == len(trained) and summary["waypoints"] == 9
+    library = RouteLibrary.load(out)
+    assert library.names == tuple(trained)   # sneaker_000 is held out: not in it
+    W = se3.waypoints_to_matrices(np.asarray(manifest.shoes["pump_000"]["trajectory_S"]),
+                                  project=False)
+    np.testing.assert_allclose(library.anchored(W, 0), W, atol=1e-9)
+    assert main(["dataset", "routes", str(root / "nope"), "--out", str(out)]) == 2
+    assert "manifest.json is missing" in capsys.readouterr().err
+
+
 def test_masking_depth_first_changes_ptpnet_input_only_at_the_border(tiny):
     """PtPNet trains on depth zeroed outside the mask before augmenting (cheaper). Unaugmented,
     the network input is unchanged; augmented, the only change is at the shoe's border, where
