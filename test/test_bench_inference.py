@@ -35,7 +35,9 @@ def test_bench_refine_times_the_refinement_on_evaluation_frames(monkeypatch):
     assert out["predict_ms"] > 0
     # The split figures cover the frames they name.
     assert (out["refine_moved_ms"] is None) == (out["moved"] == 0)
-    assert (out["refine_unmoved_ms"] is None) == (out["moved"] == 3)
+    assert (out["refine_unmoved_ms"] is None) == (out["moved"] + out["fallback"] == 3)
+    assert (out["fallback_ms"] is None) == (out["fallback"] == 0)
+    assert 0 <= out["rerouted"] <= out["fallback"] <= 3 - out["moved"]
 
 
 def test_bench_completion_times_the_completion_on_evaluation_frames():
