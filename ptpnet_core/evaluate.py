@@ -946,7 +946,7 @@ def _trial_functions(trajectory_file: Path, unet_file: Path | None, config: Eval
     from ptpnet_core.routes import library_beside, refine_with_fallback
 
     predictor = TrajectoryPredictor.from_checkpoint(trajectory_file, config.device)
-    library = library_beside(trajectory_file)
+    library = library_beside(trajectory_file, predictor.config.n_waypoints)
     mask_fn = None
     if unet_file is not None:
         segmenter = MaskPredictor.from_checkpoint(unet_file, config.device,

@@ -204,14 +204,24 @@ class RouteLibrary:
         return np.asarray(T_E, dtype=np.float64)[-2] @ self.routes_goal[index]
 
 
-def library_beside(model_file: str | os.PathLike) -> RouteLibrary | None:
+def library_beside(model_file: str | os.PathLike,
+                   waypoints: int | None = None) -> RouteLibrary | None:
     """The route library ``ROUTES_FILE`` in the folder of a PtPNet checkpoint, or None when
     there is none there.
 
-    :raises RouteLibraryError: when the file is there but unreadable.
+    :param waypoints: the model's N; a library of routes with another number of waypoints
+        cannot serve it.
+    :raises RouteLibraryError: when the file is there but unreadable, or does not fit.
     """
     path = Path(model_file).parent / ROUTES_FILE
-    return RouteLibrary.load(path) if path.is_file() else None
+    if not path.is_file():
+        return None
+    library = RouteLibrary.load(path)
+    if waypoints is not None and library.waypoints != waypoints:
+        raise RouteLibraryError(f"{path} holds routes of {library.waypoints} waypoints but the "
+                                f"model beside it predicts {waypoints}: rebuild it with "
+                                "`ptpnet dataset routes` from the model's dataset")
+    return library
 
 
 def refine_with_fallback(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndarray,

@@ -183,7 +183,7 @@ class InferenceNode(Node):
         torch.set_num_threads(self.config.threads)
         path = resolve_model_path(self.config.model_path, "ptpnet_compact/model.pt")
         self.predictor = TrajectoryPredictor.from_checkpoint(path, self.config.device)
-        self.routes = library_beside(path)
+        self.routes = library_beside(path, self.predictor.config.n_waypoints)
         self.training_camera = PinholeCamera.from_yaml(config_dir() / "camera.yaml")
         self.hook = load_hook(self.config.hook_config or None)
         # The refinement's kernels compile (or load from numba's cache) now, not on a frame.

@@ -145,6 +145,10 @@ def test_the_library_file_round_trips_without_pickle_and_bad_files_are_named(tmp
     other = tmp_path / "other"
     other.mkdir()
     assert library_beside(other / "model.pt") is None
+    assert library_beside(tmp_path / "model.pt", waypoints=9).waypoints == 9
+    with pytest.raises(RouteLibraryError, match="routes of 9 waypoints but the model beside "
+                                                "it predicts 6"):
+        library_beside(tmp_path / "model.pt", waypoints=6)
     # Bad files: each named.
     with pytest.raises(RouteLibraryError, match="no route library at"):
         RouteLibrary.load(tmp_path / "absent.npz")
