@@ -222,7 +222,12 @@ class InferenceNode(Node):
         self._worker.start()
         self.get_logger().info(f"PtPNet {path} on {self.config.device}, "
                                f"{self.config.threads} thread(s); refinement kernels ready in "
-                               f"{warm:.2f} s")
+                               f"{warm:.2f} s; "
+                               + (f"{len(self.routes)} training routes for rejected frames "
+                                  f"(refine.fallback_routes {self.config.refine.fallback_routes})"
+                                  if self.routes is not None else
+                                  "no routes.npz beside the model: rejected frames stay "
+                                  "rejected"))
 
     # -- executor side ------------------------------------------------------------------------
 
