@@ -427,14 +427,24 @@ def refine_trajectory(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.ndar
     :param hook: the ``ptpnet_core.hook.Hook``.
     :raises GeometryError: on a malformed input.
     """
-    T = np.asarray(T_camera_E, dtype=np.float64)
+    # The trajectory is checked by refine_against_points.
+    return refine_against_points(np.asarray(T_camera_E, dtype=np.float64),
+                                 frame_points(depth_m, mask, K, config), hook, config)
+
+
+def frame_points(depth_m: np.ndarray, mask: np.ndarray, K: np.ndarray,
+                 config: RefineConfig) -> np.ndarray:
+    """The visible points a frame's trajectories are refined against (none when the
+    refinement is disabled).
+
+    :raises GeometryError: on a malformed depth, mask or K.
+    """
     depth_m = np.asarray(depth_m)
     mask = np.asarray(mask, dtype=bool)
     K = np.asarray(K, dtype=np.float64)
-    _check_frame(depth_m, mask, K)   # the trajectory: refine_against_points
-    points = visible_points(depth_m, mask, K, config.max_points) if config.enabled \
+    _check_frame(depth_m, mask, K)
+    return visible_points(depth_m, mask, K, config.max_points) if config.enabled \
         else np.empty((0, 3))
-    return refine_against_points(T, points, hook, config)
 
 
 def refine_against_points(T_E: np.ndarray, points: np.ndarray, hook, config: RefineConfig

@@ -42,11 +42,10 @@ from ptpnet_core.errors import GeometryError, PtpnetError
 from ptpnet_core.refine import (
     RefineConfig,
     Refinement,
-    _check_frame,
     _check_trajectory,
+    frame_points,
     refine_against_points,
     rejection,
-    visible_points,
 )
 
 #: The library's file name next to a PtPNet checkpoint (``models/ptpnet_compact/routes.npz``).
@@ -237,12 +236,7 @@ def refine_with_fallback(T_camera_E: np.ndarray, depth_m: np.ndarray, mask: np.n
     :raises GeometryError: on a malformed input.
     """
     T = np.asarray(T_camera_E, dtype=np.float64)
-    depth_m = np.asarray(depth_m)
-    mask = np.asarray(mask, dtype=bool)
-    K = np.asarray(K, dtype=np.float64)
-    _check_frame(depth_m, mask, K)
-    points = visible_points(depth_m, mask, K, config.max_points) if config.enabled \
-        else np.empty((0, 3))
+    points = frame_points(depth_m, mask, K, config)
     first = refine_against_points(T, points, hook, config)
     if library is None or config.fallback_routes == 0 or not rejection(first, config):
         return first

@@ -819,14 +819,20 @@ def test_inference_publishes_a_training_route_where_the_prediction_is_rejected(r
     model = ptpnet_checkpoint(tmp_path / "p.pt")
     RouteLibrary.from_trajectories(["sneaker_007"], ["sneaker"], clear[None]).save(
         tmp_path / ROUTES_FILE)
-    rig = rig_of(InferenceNode, {"model_path": str(model), "log_period_s": 0.0,
-                                 "refine.max_shift_m": 0.0005,
-                                 "refine.max_goal_shift_m": 0.0005})
-    rig.node.predictor = FixedPredictor(T)
-    probe = InferenceProbe(rig)
-    rejected = rig.collect(DiagnosticStatus, "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
-    rig.wait_matched()
-    probe.send(frame, 0)
+
+    def send_with(**params):
+        rig = rig_of(InferenceNode, {"model_path": str(model), "log_period_s": 0.0,
+                                     "refine.max_shift_m": 0.0005,
+                                     "refine.max_goal_shift_m": 0.0005, **params})
+        rig.node.predictor = FixedPredictor(T)
+        probe = InferenceProbe(rig)
+        rejected = rig.collect(DiagnosticStatus, "/ptpnet/trajectory_rejected",
+                               qos.DIAGNOSTICS)
+        rig.wait_matched()
+        probe.send(frame, 0)
+        return rig, probe, rejected
+
+    rig, probe, rejected = send_with()
     rig.spin_until(lambda: probe.trajectories, "the rerouted trajectory")
     np.testing.assert_allclose(pose_array_to_matrices(probe.trajectories[0]), clear, atol=1e-6)
     assert same_stamp(probe.trajectories[0].header.stamp, stamp(0))
@@ -835,15 +841,7 @@ def test_inference_publishes_a_training_route_where_the_prediction_is_rejected(r
     assert not rejected
     rig.close()
     # With refine.fallback_routes 0 the same frame is rejected.
-    rig = rig_of(InferenceNode, {"model_path": str(model), "log_period_s": 0.0,
-                                 "refine.max_shift_m": 0.0005,
-                                 "refine.max_goal_shift_m": 0.0005,
-                                 "refine.fallback_routes": 0})
-    rig.node.predictor = FixedPredictor(T)
-    probe = InferenceProbe(rig)
-    rejected = rig.collect(DiagnosticStatus, "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
-    rig.wait_matched()
-    probe.send(frame, 0)
+    rig, probe, rejected = send_with(**{"refine.fallback_routes": 0})
     rig.spin_until(lambda: rejected, "the rejection")
     assert rig.node.stats.rerouted == 0 and rig.node.stats.rejected == 1
     rig.close()

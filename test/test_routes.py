@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_refine import R_E, WALL_Z, K, trajectory, wall
 
 from ptpnet_core import se3
 from ptpnet_core.errors import GeometryError
@@ -21,33 +22,10 @@ from ptpnet_core.routes import (
     refine_with_fallback,
 )
 
-W, H = 160, 120
-K = np.array([[150.0, 0.0, 80.0], [0.0, 150.0, 60.0], [0.0, 0.0, 1.0]])
-WALL_Z = 0.5
-# E's finger along camera x, the shaft up the image (camera -y): as in test_refine.
-R_E = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-GOAL = np.array([0.08, 0.0, 0.44])
-
 
 @pytest.fixture(scope="module")
 def hook():
     return load_hook()
-
-
-def wall() -> tuple[np.ndarray, np.ndarray]:
-    """A flat wall facing the camera at WALL_Z, masked in the middle of the image."""
-    depth = np.full((H, W), WALL_Z, dtype=np.float32)
-    mask = np.zeros((H, W), dtype=bool)
-    mask[20:100, 30:130] = True
-    return depth, mask
-
-
-def trajectory(approach_z: float, goal=GOAL, R=R_E) -> np.ndarray:
-    """Seven approach waypoints sweeping across the wall at depth ``approach_z``, the goal in
-    front of it and the lift 0.2 m up the image."""
-    positions = [[x, 0.0, approach_z] for x in np.linspace(-0.06, 0.06, 7)]
-    positions += [list(goal), [goal[0], goal[1] - 0.2, goal[2]]]
-    return np.stack([se3.make_transform(R, p) for p in positions])
 
 
 def library_of(*trajectories: np.ndarray) -> RouteLibrary:
