@@ -109,6 +109,11 @@ class ExecutionProbe:
         """A ``/joint_states`` message arrived: commands may go out from now on."""
         self._arm_heard = True
 
+    @property
+    def heard(self) -> bool:
+        """Whether ``/joint_states`` has been heard."""
+        return self._arm_heard
+
     def due(self, now_s: float) -> bool:
         """Whether to send a command now: the arm has been heard, and none is out or the one
         out went unanswered."""
@@ -155,13 +160,13 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PoseArray
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import CameraInfo, JointState
 
     from ptpnet_ros import motion_status as ms
     from ptpnet_ros import qos
     from ptpnet_ros.conversions import stamp_to_ns
+    from ptpnet_ros.spin import make_executor
     from ptpnet_ros.trajectory_streamer import COMMAND_QOS, JOINT_STATE_QOS
 
     say = progress or (lambda line: None)
@@ -197,8 +202,10 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         rclpy.init(context=context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("ptpnet_latency_bench", context=context)
-        # One thread: every callback only notes an arrival time.
-        executor = SingleThreadedExecutor(context=context)
+        # One thread: every callback only notes an arrival time. The nodes' own executor: on two
+        # cores the bench's CPU is taken from the graph it measures, and the
+        # SingleThreadedExecutor's wait-set bookkeeping took a quarter of a core here.
+        executor = make_executor(1, context=context)
         executor.add_node(node)
         now = lambda: node.get_clock().now().nanoseconds  # noqa: E731
 
@@ -231,8 +238,10 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         node.create_subscription(PoseArray, "/ptpnet/trajectory_robot", on_robot, qos.LATCHED)
         node.create_subscription(DiagnosticStatus, "/ptpnet/execution_status", on_status,
                                  qos.DIAGNOSTICS)
-        node.create_subscription(JointState, "/joint_states", lambda _msg: probe.arm_heard(),
-                                 JOINT_STATE_QOS)
+        # Only to learn that the arm is up (``ExecutionProbe``): dropped once it is heard, so
+        # that 125 messages a second do not load the cores the graph runs on.
+        arm_sub = node.create_subscription(JointState, "/joint_states",
+                                           lambda _msg: probe.arm_heard(), JOINT_STATE_QOS)
         execute = node.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
 
         t0 = time.monotonic()
@@ -254,6 +263,9 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         need = WARMUP_FRAMES + args.frames
         deadline = time.monotonic() + need / args.fps * 4 + 60.0
         while len(frames) < need:
+            if arm_sub is not None and probe.heard:
+                node.destroy_subscription(arm_sub)
+                arm_sub = None
             if time.monotonic() > deadline:
                 procs.check_alive()
                 raise CellError(f"only {len(frames)} of {need} camera frames arrived in time")

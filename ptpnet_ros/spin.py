@@ -50,13 +50,15 @@ EXECUTOR_ENV = "PTPNET_EXECUTOR"
 EXECUTORS = ("events", "single")
 
 
-def make_executor(threads: int = 1) -> Executor:
+def make_executor(threads: int = 1, context=None) -> Executor:
     """The executor ``run_node`` spins a node with (module docstring).
 
+    :param context: the rclpy context it serves (None: the default one), for a program with
+        its own context such as the latency bench.
     :raises ConfigError: when ``PTPNET_EXECUTOR`` names no executor.
     """
     if threads > 1:
-        return MultiThreadedExecutor(threads)
+        return MultiThreadedExecutor(threads, context=context)
     choice = os.environ.get(EXECUTOR_ENV, "events") or "events"
     if choice not in EXECUTORS:
         raise ConfigError(f"{EXECUTOR_ENV}={choice!r}: expected one of {list(EXECUTORS)}")
@@ -64,9 +66,9 @@ def make_executor(threads: int = 1) -> Executor:
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:
-            return SingleThreadedExecutor()
-        return EventsExecutor()
-    return SingleThreadedExecutor()
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 class _StopRequest:

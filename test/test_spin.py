@@ -121,3 +121,31 @@ def test_an_unknown_executor_is_a_fatal_line_and_exit_status_1(tmp_path):
     assert done.returncode == 1, (done.returncode, done.stderr)
     assert "PTPNET_EXECUTOR='fast': expected one of ['events', 'single']" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_make_executor_serves_a_node_of_its_own_context(ros_context, monkeypatch):
+    """The latency bench spins its node on a private context with the nodes' executor: the
+    executor must deliver that node's messages, and it is the events executor by default."""
+    import rclpy
+    from std_msgs.msg import String
+
+    from ptpnet_ros.spin import make_executor
+
+    monkeypatch.delenv("PTPNET_EXECUTOR", raising=False)
+    executor = make_executor(1, context=ros_context)
+    assert type(executor).__name__ == "EventsExecutor"
+    node = rclpy.create_node("executor_under_test", context=ros_context)
+    heard = []
+    try:
+        executor.add_node(node)
+        node.create_subscription(String, "/ptpnet_test/private", lambda m: heard.append(m.data),
+                                 10)
+        pub = node.create_publisher(String, "/ptpnet_test/private", 10)
+        deadline = time.monotonic() + 10.0
+        while not heard and time.monotonic() < deadline:
+            pub.publish(String(data="here"))
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    assert heard and heard[0] == "here"
