@@ -751,3 +751,87 @@ def _check_limits(V: np.ndarray, A: np.ndarray, limits: JointLimits) -> None:
             k, j = np.unravel_index(int(excess.argmax()), excess.shape)
             raise TimingError(f"timed {name} of joint {j} at sample {k} is "
                               f"{values[k, j]:.4f}, beyond its limit {bound[j]:.4f}")
+
+
+@dataclass(frozen=True, eq=False)
+class StopMotion:
+    """Setpoints that bring a moving arm to rest: :func:`stop_motion`.
+
+    :param times: (K,) seconds from the state it starts from, ``k / control_rate_hz`` for
+        k = 1…K: the first setpoint is one control period after that state, the last one at or
+        just after ``duration_s``, at rest. K is 0 for an arm already at rest.
+    :param positions: (K, dof) joint positions, radians.
+    :param velocities: (K, dof) rad/s, zero in the last row.
+    :param accelerations: (K, dof) rad/s², zero in the last row.
+    :param duration_s: time to rest, seconds.
+    :param travel_rad: (dof,) how far each joint moves on the way, radians.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    duration_s: float
+    travel_rad: np.ndarray
+
+
+def stop_motion(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
+                limits: JointLimits, control_rate_hz: float = 125.0) -> StopMotion:
+    """The quickest stop from a moving state under ``limits``' acceleration and jerk (ruckig's
+    velocity interface to zero velocity and acceleration, phase-synchronised so that the joints
+    keep moving in the direction they had while they slow down), sampled every control period.
+    What a JointTrajectoryController does when its goal is cancelled, within the jerk limit:
+    holding the last position outright would ask an infinite deceleration of a moving arm.
+
+    Position limits are not enforced: from the velocity limits the joints travel at most
+    ``v² / 2a + v a / 2j`` (0.3 rad from 1.2 rad/s in the shipped limits), which
+    ``travel_rad`` reports.
+
+    :raises TimingError: on a state of the wrong shape or with NaN or inf, a bad rate, or a
+        ruckig failure.
+    """
+    import ruckig
+
+    if not (math.isfinite(control_rate_hz) and control_rate_hz > 0):
+        raise TimingError(f"control rate must be positive and finite, got {control_rate_hz!r}")
+    dof = limits.dof
+    state = []
+    for name, value in (("position", position), ("velocity", velocity),
+                        ("acceleration", acceleration)):
+        value = np.asarray(value, dtype=np.float64)
+        if value.shape != (dof,) or not np.isfinite(value).all():
+            raise TimingError(f"stop state's {name} must be {dof} finite numbers, got "
+                              f"{np.asarray(value).tolist()}")
+        state.append(value)
+    p0, v0, a0 = state
+    if not v0.any() and not a0.any():
+        empty = np.zeros((0, dof))
+        return StopMotion(np.zeros(0), empty, empty.copy(), empty.copy(), 0.0, np.zeros(dof))
+    inp = ruckig.InputParameter(dof)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.synchronization = ruckig.Synchronization.Phase
+    inp.current_position = p0.tolist()
+    inp.current_velocity = v0.tolist()
+    # A state a hair beyond the acceleration limit (the timing meets limits to rounding) is
+    # brought inside it; ruckig refuses a current acceleration beyond its maximum.
+    inp.current_acceleration = np.clip(a0, -limits.acceleration, limits.acceleration).tolist()
+    inp.target_velocity = [0.0] * dof
+    inp.target_acceleration = [0.0] * dof
+    inp.max_velocity = np.maximum(limits.velocity, np.abs(v0)).tolist()
+    inp.max_acceleration = limits.acceleration.tolist()
+    inp.max_jerk = limits.jerk.tolist()
+    trajectory = ruckig.Trajectory(dof)
+    result = ruckig.Ruckig(dof).calculate(inp, trajectory)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise TimingError(f"ruckig found no stop from velocity {v0.round(4).tolist()} rad/s: "
+                          f"{result}")
+    duration = float(trajectory.duration)
+    count = max(1, math.ceil(duration * control_rate_hz - 1e-9))
+    times = np.arange(1, count + 1) / control_rate_hz
+    P, V, A = (np.empty((count, dof)) for _ in range(3))
+    for k, t in enumerate(times.tolist()):
+        p, v, a = trajectory.at_time(min(t, duration))
+        P[k], V[k], A[k] = p, v, a
+    # At and after the end ruckig holds the final state; make rest exact.
+    V[-1], A[-1] = 0.0, 0.0
+    return StopMotion(times, P, V, A, duration, np.abs(P[-1] - p0))

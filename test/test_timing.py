@@ -21,6 +21,7 @@ from ptpnet_core.timing import (
     _SegmentPlanner,
     _speed_change_distance,
     pass_through_velocities,
+    stop_motion,
     time_joint_path,
 )
 
@@ -484,3 +485,52 @@ def test_approaches_that_turn_the_hook_are_timed_within_a_1_mm_bound(robot, monk
     # Without the sag the same approaches are refused: the check above can fail.
     monkeypatch.setattr(robot, "_chord_sag", lambda T_a, T_b: 0.0)
     assert time_all() > 0
+
+
+# -- stopping a moving arm ------------------------------------------------------------------
+
+@pytest.mark.parametrize("fraction", [0.1, 0.3, 0.6, 0.9])
+def test_a_stop_from_any_state_of_a_pick_comes_to_rest_within_the_limits(robot, timed,
+                                                                         fraction):
+    k = int(fraction * (len(timed.times) - 1))
+    p0, v0, a0 = timed.positions[k], timed.velocities[k], timed.accelerations[k]
+    assert np.abs(v0).max() > 0.05  # the arm is moving there
+    stop = stop_motion(p0, v0, a0, robot.limits, RATE)
+    assert len(stop.times) == math.ceil(stop.duration_s * RATE - 1e-9)
+    assert np.allclose(stop.times, np.arange(1, len(stop.times) + 1) / RATE)
+    assert np.array_equal(stop.velocities[-1], np.zeros(6))
+    assert np.array_equal(stop.accelerations[-1], np.zeros(6))
+    # Continuous with the state it starts from: the first step is what that velocity and
+    # acceleration make of one period, within a jerk's worth.
+    dt = 1.0 / RATE
+    first = p0 + v0 * dt + a0 * dt**2 / 2
+    assert np.abs(stop.positions[0] - first).max() <= robot.limits.jerk.max() * dt**3
+    # Within the limits, from the setpoints themselves as a controller sees them.
+    P = np.vstack([p0, stop.positions])
+    V = np.diff(P, axis=0) / dt
+    A = np.diff(np.vstack([v0, stop.velocities]), axis=0) / dt
+    assert (np.abs(V) <= robot.limits.velocity * (1 + 1e-6) + 1e-9).all()
+    assert (np.abs(stop.accelerations) <= robot.limits.acceleration * (1 + 1e-6)).all()
+    assert (np.abs(A) <= robot.limits.acceleration * (1 + 1e-6) + 1e-6).all()
+    # No joint turns back: each keeps the direction it had until it rests.
+    assert ((np.diff(P, axis=0) * np.sign(v0)) >= -1e-9).all()
+    assert np.allclose(stop.travel_rad, np.abs(stop.positions[-1] - p0))
+    # The quickest stop: no joint stops sooner than |v| / a_max, and the slowest one stops no
+    # later than a simple strategy would: turn the acceleration to full braking at the jerk
+    # limit, brake, and ease off (all joints end together with the slowest).
+    amax, jmax, speed = robot.limits.acceleration, robot.limits.jerk, np.abs(v0)
+    assert stop.duration_s >= (speed / amax).max() - 1e-9
+    simple = ((np.abs(a0) + amax) / jmax + (speed + a0**2 / (2 * jmax)) / amax + amax / jmax)
+    assert stop.duration_s <= simple.max() + dt
+
+
+def test_a_stop_at_rest_is_empty_and_a_bad_state_is_refused(robot):
+    stop = stop_motion(robot.home, np.zeros(6), np.zeros(6), robot.limits)
+    assert stop.duration_s == 0 and stop.positions.shape == (0, 6)
+    with pytest.raises(TimingError, match="velocity must be 6 finite numbers"):
+        stop_motion(robot.home, np.array([0.1, math.nan, 0, 0, 0, 0]), np.zeros(6),
+                    robot.limits)
+    with pytest.raises(TimingError, match="position must be 6 finite numbers"):
+        stop_motion(robot.home[:5], np.zeros(6), np.zeros(6), robot.limits)
+    with pytest.raises(TimingError, match="control rate must be positive"):
+        stop_motion(robot.home, np.ones(6) * 0.1, np.zeros(6), robot.limits, 0.0)
