@@ -16,7 +16,10 @@ fresh frame → trajectory → execution → result.
    see :mod:`ptpnet_ros.motion_status`) for programs such as the cell runner.
 
 A second call while one runs is refused at once. Every wait is bounded by a parameter, and a
-missing node gives a failure that says which one, never a hang.
+missing node gives a failure that says which one, never a hang. An execution that outlasts its
+plan by ``execution_margin_s`` fails the pick, and the coordinator first asks the streamer to
+bring the arm to rest (``/trajectory_streamer/stop``, waiting at most ``STOP_WAIT_S``): a pick
+that has given up never leaves the arm moving.
 """
 
 from __future__ import annotations
@@ -58,6 +61,8 @@ CAMERA_PAIR_POLL_S = 0.01
 INBOX_SIZE = 64
 #: While waiting for a trajectory, how often the rejections are looked at, seconds.
 REJECTION_POLL_S = 0.05
+#: Longest wait for trajectory_streamer's answer to ``~/stop`` after an execution timed out.
+STOP_WAIT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -182,6 +187,8 @@ class PickCoordinator(Node):
         qos.create_subscription(self, DiagnosticStatus, "/ptpnet/trajectory_rejected",
                                 self._inbox_callback(self._rejections, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
+        self._stop_client = self.create_client(Trigger, "/trajectory_streamer/stop",
+                                               callback_group=group)
         self.create_service(Trigger, "/pick_shoe", self._on_pick, callback_group=group)
         self.get_logger().info("ready: /pick_shoe")
 
@@ -276,10 +283,13 @@ class PickCoordinator(Node):
             report["planned_deviation_m"] = ms.float_value(status, "max_deviation_m")
             duration = ms.float_value(status, "duration_s")
             limit = (duration if math.isfinite(duration) else 0.0) + cfg.execution_margin_s
-            done_ns, final = self._wait(
-                self._statuses, status_of(ms.DONE, ms.ABORTED), limit, "execution_timeout",
-                f"the execution did not end within {limit:.1f} s "
-                f"({duration:.2f} s planned): is the arm publishing /joint_states?")
+            try:
+                done_ns, final = self._wait(
+                    self._statuses, status_of(ms.DONE, ms.ABORTED), limit, "execution_timeout",
+                    f"the execution did not end within {limit:.1f} s "
+                    f"({duration:.2f} s planned): is the arm publishing /joint_states?")
+            except _PickError as exc:
+                raise _PickError(exc.outcome, f"{exc} {self._stop_arm()}") from None
             report["execution_ms"] = ms.float_value(final, "stream_s") * 1e3
             report["first_setpoint_ms"] = ms.float_value(final, "first_setpoint_latency_ms")
             if final["state"] == ms.ABORTED:
@@ -302,6 +312,17 @@ class PickCoordinator(Node):
         except _PickError as exc:
             report.update(success=False, outcome=exc.outcome, message=str(exc))
             return report
+
+    def _stop_arm(self) -> str:
+        """Ask trajectory_streamer to bring the arm to rest (bounded); what came of it."""
+        if not self._stop_client.service_is_ready():
+            return "Could not ask trajectory_streamer to stop: its ~/stop service is not up."
+        answered = threading.Event()
+        future = self._stop_client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _: answered.set())
+        if not answered.wait(STOP_WAIT_S) or future.result() is None:
+            return f"trajectory_streamer did not answer ~/stop within {STOP_WAIT_S:g} s."
+        return f"Asked trajectory_streamer to stop: {future.result().message}."
 
     def _wait_for_trajectory(self, call_ns: int) -> tuple[int, PoseArray]:
         """The first robot-frame trajectory from a frame newer than the call, ``(arrival_ns,

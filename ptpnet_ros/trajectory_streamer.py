@@ -28,6 +28,14 @@ Policy:
   motion rather than skipping samples, so no step between setpoints ever exceeds what the
   velocity limits allow.
 * Streaming stops (``aborted``) if ``/joint_states`` goes stale for ``joint_state_timeout_s``.
+* ``~/stop`` (``std_srvs/Trigger``) brings a motion to rest: the rest of the plan is replaced
+  by the quickest stop from the last setpoint's state within the acceleration and jerk limits
+  (``ptpnet_core.timing.stop_motion``, ruckig's velocity interface), streamed as any setpoints
+  are and published on ``/ptpnet/joint_trajectory`` (a JointTrajectoryController replaces its
+  trajectory with it); the execution then ends ``aborted``, "stopped on request". It answers at
+  once with how long the stop takes; with nothing executing it answers that there was nothing
+  to stop. What a cancelled FollowJointTrajectory goal does, without the jump in velocity that
+  holding the last position would ask of a moving arm.
 """
 
 from __future__ import annotations
@@ -45,6 +53,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ptpnet_core.errors import ConfigError, PtpnetError
@@ -106,7 +115,8 @@ class StreamerConfig:
 
 
 def joint_trajectory_msg(trajectory, joint_names: tuple[str, ...]) -> JointTrajectory:
-    """The ``JointTrajectory`` of a core ``TimedTrajectory``: ``header.stamp`` zero (a
+    """The ``JointTrajectory`` of a core ``TimedTrajectory`` or ``StopMotion`` (whose first
+    point is one control period on): ``header.stamp`` zero (a
     JointTrajectoryController starts it on receipt; a past stamp would make it skip points),
     one point per setpoint with ``time_from_start``, positions, velocities, accelerations."""
     msg = JointTrajectory()
@@ -158,6 +168,7 @@ class TrajectoryStreamer(Node):
                                 JOINT_STATE_QOS)
         qos.create_subscription(self, PoseArray, "/ptpnet/execute_trajectory",
                                 self._on_trajectory, COMMAND_QOS)
+        self.create_service(Trigger, "~/stop", self._on_stop)
         # The stream timer exists from the start but runs only while a trajectory executes.
         self.timer = self.create_timer(1.0 / self.config.control_rate_hz, self._on_tick)
         self.timer.cancel()
@@ -242,6 +253,8 @@ class TrajectoryStreamer(Node):
         self._active = {
             "stamp": stamp, "stamp_ns": stamp_to_ns(image_stamp), "trajectory": trajectory,
             "ik_ms": (t1 - t0) * 1e3, "timing_ms": (t2 - t1) * 1e3,
+            # What is streamed: the plan's setpoints, or after ~/stop those sent and the stop.
+            "positions": trajectory.positions, "stop": None,
         }
         self._index = 0
         self.trajectory_pub.publish(joint_trajectory_msg(trajectory, self.robot.joint_names))
@@ -283,14 +296,72 @@ class TrajectoryStreamer(Node):
                          f"{self.config.joint_state_timeout_s:g} s) after {self._index} of "
                          f"{len(active['trajectory'].times)} setpoints")
             return
-        positions = active["trajectory"].positions
+        positions = active["positions"]
         self.setpoint_pub.publish(Float64MultiArray(data=positions[self._index].tolist()))
         if self._index == 0:
             now_ns = self.get_clock().now().nanoseconds
             active["first_setpoint_latency_ms"] = ms.stamp_age_ms(active["stamp_ns"], now_ns)
         self._index += 1
         if self._index >= len(positions):
-            self._finish(ms.DONE, ms.OK, "")
+            stop = active["stop"]
+            if stop is None:
+                self._finish(ms.DONE, ms.OK, "")
+            else:
+                self._finish(ms.ABORTED, ms.WARN, f"stopped on request after {stop['at']} of "
+                             f"{len(active['trajectory'].times)} planned setpoints, at rest "
+                             f"{stop['duration_s']:.3f} s later")
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        """``~/stop``: see the module docstring. Runs in the executor thread, as the ticks do,
+        so the plan cannot change under it."""
+        from ptpnet_core.timing import stop_motion
+
+        active = self._active
+        response.success = True
+        if active is None:
+            response.message = "nothing to stop: no trajectory is executing"
+            return response
+        if active["stop"] is not None:
+            stop = active["stop"]
+            response.message = (f"already stopping the trajectory stamped {active['stamp']}: "
+                                f"at rest {stop['duration_s']:.3f} s after setpoint "
+                                f"{stop['at']}")
+            return response
+        at = self._index
+        trajectory = active["trajectory"]
+        if at == 0:
+            # Nothing sent yet: the arm has not been moved by this plan.
+            active["stop"] = {"at": 0, "duration_s": 0.0}
+            self._finish(ms.ABORTED, ms.WARN, "stopped on request before the first setpoint")
+            response.message = (f"stopped the trajectory stamped {active['stamp']} before its "
+                                f"first setpoint")
+            return response
+        try:
+            stop = stop_motion(trajectory.positions[at - 1], trajectory.velocities[at - 1],
+                               trajectory.accelerations[at - 1], self.robot.limits,
+                               self.config.control_rate_hz)
+        except PtpnetError as exc:
+            # Cannot happen for the streamer's own setpoints; if it did, holding the last
+            # setpoint is the only stop left.
+            self.get_logger().error(f"~/stop: no smooth stop ({exc}); holding the last setpoint")
+            stop = None
+        active["stop"] = {"at": at, "duration_s": 0.0 if stop is None else stop.duration_s}
+        if stop is None or len(stop.times) == 0:
+            active["positions"] = trajectory.positions[:at]
+            self._finish(ms.ABORTED, ms.WARN, f"stopped on request after {at} of "
+                         f"{len(trajectory.times)} planned setpoints, already at rest")
+            response.message = (f"stopped the trajectory stamped {active['stamp']} after "
+                                f"{at} setpoints")
+            return response
+        active["positions"] = np.vstack([trajectory.positions[:at], stop.positions])
+        self.trajectory_pub.publish(joint_trajectory_msg(stop, self.robot.joint_names))
+        response.message = (f"stopping the trajectory stamped {active['stamp']} after "
+                            f"{at} of {len(trajectory.times)} setpoints: at rest in "
+                            f"{stop.duration_s:.3f} s ({len(stop.times)} setpoints), joints "
+                            f"travel at most {float(stop.travel_rad.max()):.3f} rad")
+        self.get_logger().warning(f"~/stop: {response.message}")
+        return response
 
     def _finish(self, state: str, level: bytes, reason: str) -> None:
         self.timer.cancel()
@@ -306,8 +377,10 @@ class TrajectoryStreamer(Node):
         detail = f": {reason}" if reason else ""
         line = f"{text} ({self._index} setpoints in {stream_s:.2f} s){detail}"
         # One call site per severity (rclpy raises when one line logs at two).
-        if state == ms.ABORTED:
+        if level == ms.ERROR:
             self.get_logger().error(line)
+        elif state == ms.ABORTED:
+            self.get_logger().warning(line)
         else:
             self.get_logger().info(line)
 

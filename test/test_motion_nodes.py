@@ -1,10 +1,11 @@
 """The motion half of the cell, node by node, in one process on a private ROS context:
 ``trajectory_streamer`` (refusals with their reasons and nothing streamed; a reachable
 trajectory as JTC-shaped JointTrajectory and every setpoint exactly once, checked against the
-core IK + timing; busy; stale joint states), ``sim_arm`` (the lag recurrence, bad setpoints
-dropped; its verdict against the core judge on the path it published) and ``pick_coordinator``
-(busy at once, a bounded clear failure, only a trajectory newer than the call, a whole pick with
-its stage latencies)."""
+core IK + timing; busy; stale joint states; ``~/stop`` to rest within the limits),
+``sim_arm`` (the lag recurrence, bad setpoints dropped; its verdict against the core judge on
+the path it published) and ``pick_coordinator``
+(busy at once, a bounded clear failure, only a trajectory newer than the call, the arm stopped
+when an execution outlasts its plan, a whole pick with its stage latencies)."""
 
 from __future__ import annotations
 
@@ -343,6 +344,77 @@ def test_streamer_stops_when_joint_states_go_stale(graph):
     assert count == int(aborted["sent"])
 
 
+def stop_call(client) -> Trigger.Response:
+    future, done = call(client)
+    assert done.wait(WAIT_S), "~/stop did not answer"
+    return future.result()
+
+
+def test_stop_brings_the_arm_to_rest_within_the_limits_and_the_streamer_serves_on(graph, robot):
+    node = streamer(graph, joint_state_timeout_s=IN_PROCESS_STATE_TIMEOUT_S)
+    arm(graph, judge=False)
+    status = statuses(graph)
+    setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
+                             SETPOINT_QOS, lambda m: np.array(m.data))
+    plans = graph.record(JointTrajectory, "/ptpnet/joint_trajectory", qos.LATCHED)
+    pub = graph.probe.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+    client = graph.probe.create_client(Trigger, "/trajectory_streamer/stop")
+    assert client.wait_for_service(timeout_sec=WAIT_S)
+    graph.wait_matched(pub)
+    wait_joint_states(graph, node)
+
+    idle = stop_call(client)
+    assert idle.success and idle.message == "nothing to stop: no trajectory is executing"
+
+    stamp = now_stamp(graph.probe)
+    pub.publish(matrices_to_pose_array(pick_waypoints(), "base_link", stamp))
+    accepted = state_of(status, stamp, ms.ACCEPTED, ms.REFUSED)
+    assert accepted["state"] == ms.ACCEPTED, accepted
+    plan = plans.wait_for(lambda m: True, "the joint trajectory")
+    planned = np.array([p.positions for p in plan.points])
+    velocities = np.array([p.velocities for p in plan.points])
+    # Stop in the middle of the hook path, where the arm moves.
+    middle = len(planned) // 2
+    deadline = time.monotonic() + WAIT_S * 6
+    while len(setpoints.items) < middle:
+        assert time.monotonic() < deadline, "the streamer did not get half way"
+        threading.Event().wait(0.005)
+    answer = stop_call(client)
+    assert answer.success, answer.message
+    assert answer.message.startswith(f"stopping the trajectory stamped {ms.stamp_key(stamp)}")
+    again = stop_call(client)
+    assert again.message.startswith("already stopping") or again.message.startswith("nothing")
+
+    aborted = state_of(status, stamp, ms.DONE, ms.ABORTED)
+    assert aborted["state"] == ms.ABORTED
+    assert aborted["reason"].startswith("stopped on request after ")
+    at = int(aborted["reason"].split("after ")[1].split(" of")[0])
+    assert middle <= at < len(planned)
+    assert np.abs(velocities[at - 1]).max() > 0.05  # it was moving when stopped
+    streamed = np.array(setpoints.items)
+    assert len(streamed) == int(aborted["sent"]) > at
+    # The plan up to the stop, then the stop the core computes from the last state sent.
+    assert np.array_equal(streamed[:at], planned[:at])
+    stop_plan = plans.wait_for(lambda m: len(m.points) == len(streamed) - at, "the stop")
+    assert np.allclose([p.positions for p in stop_plan.points], streamed[at:], atol=1e-12)
+    assert np.allclose(stop_plan.points[-1].velocities, 0.0)
+    # Within the velocity limits at every step, and at rest at the end.
+    dt = 1.0 / 125.0
+    steps = np.abs(np.diff(streamed, axis=0)) / dt
+    assert (steps <= robot.limits.velocity * 1.001 + 1e-9).all()
+    assert np.abs(streamed[-1] - streamed[-2]).max() / dt < 0.01
+    assert not node.executing
+
+    # The streamer takes the next trajectory as usual.
+    assert stop_call(client).message == "nothing to stop: no trajectory is executing"
+    wait_joint_states(graph, node)
+    later = ns_to_stamp(stamp_to_ns(now_stamp(graph.probe)) + 1)
+    pub.publish(matrices_to_pose_array(pick_waypoints(), "base_link", later))
+    assert state_of(status, later, ms.ACCEPTED, ms.REFUSED)["state"] == ms.ACCEPTED
+    assert stop_call(client).success
+    assert state_of(status, later, ms.DONE, ms.ABORTED)["state"] == ms.ABORTED
+
+
 # -- sim_arm ----------------------------------------------------------------------------------
 
 def test_sim_arm_follows_through_its_lag_and_drops_bad_setpoints(graph):
@@ -615,6 +687,61 @@ def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
     assert stamp_to_ns(runs[0].header.stamp) > before_ns
     assert np.allclose([[p.position.x, p.position.y, p.position.z] for p in runs[0].poses],
                        W[:, :3, 3])
+
+
+def test_coordinator_stops_the_arm_when_an_execution_outlasts_its_plan(graph):
+    """A stand-in streamer accepts (0.1 s planned) and never finishes: the pick fails after the
+    margin, and the coordinator asks ~/stop first; without that service it says so."""
+    _, client = coordinator_client(graph, trajectory_timeout_s=10.0, execution_margin_s=0.3,
+                                   expect_judge=False)
+    probe = graph.probe
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    status_pub = probe.create_publisher(DiagnosticStatus, "/ptpnet/execution_status",
+                                        qos.DIAGNOSTICS)
+
+    def accept(msg: PoseArray) -> None:
+        status_pub.publish(ms.make_status("fake_streamer", ms.OK, "accepted", {
+            "state": ms.ACCEPTED, "stamp": ms.stamp_key(msg.header.stamp), "duration_s": 0.1,
+            "ik_ms": 1.0, "timing_ms": 1.0}))
+
+    probe.create_subscription(PoseArray, "/ptpnet/execute_trajectory", accept, COMMAND_QOS)
+    W = pick_waypoints()
+    graph.wait_matched(robot_pub)
+    camera = probe.create_timer(0.05, lambda: robot_pub.publish(
+        matrices_to_pose_array(W, "base_link", now_stamp(probe))))
+    try:
+        future, done = call(client)
+        assert done.wait(WAIT_S)
+        answer = future.result()
+        assert answer.success is False
+        assert answer.message.startswith("execution_timeout: the execution did not end within "
+                                         "0.4 s (0.10 s planned)")
+        assert ("/joint_states? Could not ask trajectory_streamer to stop: its ~/stop service "
+                "is not up.") in answer.message
+
+        stops = []
+
+        def stop(request, response):
+            stops.append(request)
+            response.success, response.message = True, "test: stopping in 0.2 s"
+            return response
+
+        service = probe.create_service(Trigger, "/trajectory_streamer/stop", stop)
+        coordinator = next(n for n in graph._spinning if isinstance(n, PickCoordinator))
+        deadline = time.monotonic() + WAIT_S
+        while not coordinator._stop_client.service_is_ready():
+            assert time.monotonic() < deadline, "the coordinator never saw ~/stop"
+            threading.Event().wait(0.01)
+        future, done = call(client)
+        assert done.wait(WAIT_S)
+        answer = future.result()
+        assert answer.message.startswith("execution_timeout: ")
+        assert "/joint_states? Asked trajectory_streamer to stop: test: stopping in 0.2 s." \
+            in answer.message
+        assert len(stops) == 1
+        probe.destroy_service(service)
+    finally:
+        camera.cancel()
 
 
 @pytest.mark.parametrize("robot_copies_missed", [(), (3, 4)],
