@@ -18,12 +18,18 @@ bench measures, from each frame's stamp (its ``camera_info`` carries it) to the 
   ``segmentation``'s (``/ptpnet/masked/camera_info``) and to ``/ptpnet/trajectory``, and the
   median of each stage's own share (``*_step``);
 * ``first_setpoint_ms``: image stamp to the streamer's first setpoint. Standing in for the
-  coordinator, the bench sends the newest robot-frame trajectory to ``/ptpnet/execute_trajectory``
-  whenever the streamer is idle; only accepted (reachable) trajectories give a figure, and the
-  refusals are counted with the first reason (an untrained network's trajectories are mostly
-  out of reach). A command the streamer does not answer within ``ACCEPT_WAIT_S`` (lost while
-  the middleware was still matching the two ends: seen once, on a first run whose streamer
-  spent 12 s compiling its kernels) is counted ``unanswered`` and the next trajectory is sent.
+  coordinator, the bench sends the next robot-frame trajectory that arrives to
+  ``/ptpnet/execute_trajectory`` whenever the streamer is idle (as ``pick_coordinator`` sends
+  the first one newer than its call); only accepted (reachable) trajectories give a figure, and
+  the refusals are counted with the first reason (an untrained network's trajectories are
+  mostly out of reach). ``--stop-after-s`` after the streamer accepted, the bench calls
+  ``/trajectory_streamer/stop``: the figure is made at the first setpoint, and a pick's seconds
+  of arm motion would allow one sample every 8 s. So the bench goes on past ``--frames`` until
+  ``--executions`` executions have given one (bounded: it reports what it has). Each execution
+  costs the streamer its IK and timing, two or three a second beside the chain. A command
+  the streamer does not answer within ``ACCEPT_WAIT_S`` (lost while the middleware was still
+  matching the two ends: seen once, on a first run whose streamer spent 12 s compiling its
+  kernels) is counted ``unanswered`` and the next trajectory is sent.
   Nothing is sent before ``/joint_states`` has reached the bench: the graph is up once
   ``sim_arm`` has a publisher, which can be before its first message, and a command sent then
   was refused for want of a joint state and counted as a refusal.
@@ -63,6 +69,9 @@ EXECUTION_WAIT_S = 30.0
 # A command the streamer has neither accepted nor refused after this long is taken as lost (as
 # pick_coordinator's accept_timeout_s, 2 s by default, fails a pick).
 ACCEPT_WAIT_S = 2.0
+# Bound on the time one execution sample may take when going on past --frames for
+# --executions (a stopped execution takes about half a second).
+EXECUTION_SAMPLE_BOUND_S = 3.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,6 +79,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera frames to measure over, after the warm-up (default 150)")
     parser.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scene")
+    parser.add_argument("--executions", type=int, default=100,
+                        help="first-setpoint samples to collect, going on past --frames until "
+                             "there are as many (default 100; 0: only during the frames)")
+    parser.add_argument("--stop-after-s", type=float, default=0.1,
+                        help="stop each execution this long after the streamer accepted it "
+                             "(default 0.1; 0: let each run to its end)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--ptpnet-model", default="", help="PtPNet checkpoint")
     parser.add_argument("--unet-model", default="", help="UNet checkpoint")
@@ -94,15 +109,20 @@ class ExecutionProbe:
     """The bench's stand-in for the coordinator: when to send the streamer a trajectory, and
     what came back. One command at a time; the next one once the streamer has finished with
     it (refused, done or aborted) or has not answered within ``accept_wait_s``; none before
-    the arm has been heard (``arm_heard``), which the streamer needs to start from."""
+    the arm has been heard (``arm_heard``), which the streamer needs to start from. With
+    ``stop_after_s`` > 0 an accepted execution is to be stopped that long after its acceptance
+    (``stop_due``), once."""
 
-    def __init__(self, accept_wait_s: float = ACCEPT_WAIT_S) -> None:
+    def __init__(self, accept_wait_s: float = ACCEPT_WAIT_S, stop_after_s: float = 0.0) -> None:
         self.accept_wait_s = accept_wait_s
+        self.stop_after_s = stop_after_s
         self.counts = {"attempts": 0, "accepted": 0, "refused": 0, "aborted": 0,
-                       "unanswered": 0, "first_refusal": ""}
+                       "stopped": 0, "unanswered": 0, "first_refusal": ""}
         self.first_setpoint_ms: list[float] = []
         self._sent_at: float | None = None   # while a command is out
         self._answered = False
+        self._accepted_at: float | None = None
+        self._stop_requested = False
         self._arm_heard = False
 
     def arm_heard(self) -> None:
@@ -128,9 +148,20 @@ class ExecutionProbe:
     def sent(self, now_s: float) -> None:
         self.counts["attempts"] += 1
         self._sent_at, self._answered = now_s, False
+        self._accepted_at, self._stop_requested = None, False
 
-    def on_status(self, values: dict[str, str]) -> None:
-        """One ``/ptpnet/execution_status`` (``motion_status.status_values``)."""
+    def stop_due(self, now_s: float) -> bool:
+        """Whether to ask the streamer to stop the accepted execution now."""
+        return (self.stop_after_s > 0 and self._sent_at is not None
+                and self._accepted_at is not None and not self._stop_requested
+                and now_s - self._accepted_at >= self.stop_after_s)
+
+    def stop_requested(self) -> None:
+        self._stop_requested = True
+
+    def on_status(self, values: dict[str, str], now_s: float = 0.0) -> None:
+        """One ``/ptpnet/execution_status`` (``motion_status.status_values``), heard at
+        ``now_s``."""
         from ptpnet_ros import motion_status as ms
 
         if self._sent_at is None:
@@ -139,14 +170,17 @@ class ExecutionProbe:
         if state == ms.ACCEPTED:
             self.counts["accepted"] += 1
             self._answered = True
+            self._accepted_at = now_s
         elif state in ms.FINAL_STATES:
-            self._sent_at = None
+            self._sent_at = self._accepted_at = None
             if state == ms.REFUSED:
                 self.counts["refused"] += 1
                 self.counts["first_refusal"] = (self.counts["first_refusal"]
                                                 or values.get("reason", ""))
             elif state == ms.ABORTED:
-                self.counts["aborted"] += 1
+                self.counts["stopped" if self._stop_requested
+                            and values.get("reason", "").startswith("stopped on request")
+                            else "aborted"] += 1
             value = ms.float_value(values, "first_setpoint_latency_ms")
             if state != ms.REFUSED and math.isfinite(value):
                 self.first_setpoint_ms.append(value)
@@ -162,6 +196,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     from geometry_msgs.msg import PoseArray
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import CameraInfo, JointState
+    from std_srvs.srv import Trigger
 
     from ptpnet_ros import motion_status as ms
     from ptpnet_ros import qos
@@ -193,8 +228,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
     robot_at: dict[int, int] = {}
     ingest_at: dict[int, int] = {}
     segmented_at: dict[int, int] = {}
-    probe = ExecutionProbe()
-    latest: list = []
+    probe = ExecutionProbe(stop_after_s=max(float(args.stop_after_s), 0.0))
     measured: list[int] = []
     try:
         for name in BENCH_NODES:
@@ -223,10 +257,13 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
 
         def on_robot(msg) -> None:
             robot_at.setdefault(stamp_to_ns(msg.header.stamp), now())
-            latest[:] = [msg]
+            # As the coordinator does: the first trajectory to arrive once a command is due.
+            if execute.get_subscription_count() > 0 and probe.due(time.monotonic()):
+                probe.sent(time.monotonic())
+                execute.publish(msg)
 
         def on_status(msg) -> None:
-            probe.on_status(ms.status_values(msg))
+            probe.on_status(ms.status_values(msg), time.monotonic())
 
         node.create_subscription(CameraInfo, "/camera/camera/color/camera_info", on_frame,
                                  qos.CAMERA_SUBSCRIPTION)
@@ -243,6 +280,12 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         arm_sub = node.create_subscription(JointState, "/joint_states",
                                            lambda _msg: probe.arm_heard(), JOINT_STATE_QOS)
         execute = node.create_publisher(PoseArray, "/ptpnet/execute_trajectory", COMMAND_QOS)
+        stop_client = node.create_client(Trigger, "/trajectory_streamer/stop")
+
+        def stop_if_due() -> None:
+            if probe.stop_due(time.monotonic()) and stop_client.service_is_ready():
+                probe.stop_requested()
+                stop_client.call_async(Trigger.Request())
 
         t0 = time.monotonic()
         expected = {name: READY[name] for name in BENCH_NODES}
@@ -258,23 +301,29 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
                 raise CellError(f"nodes not up within {args.startup_timeout:g} s: "
                                 f"{', '.join(missing)} (logs in {log_dir})")
             executor.spin_once(timeout_sec=0.1)
-        say(f"graph up in {time.monotonic() - t0:.1f} s; measuring {args.frames} frames")
+        say(f"graph up in {time.monotonic() - t0:.1f} s; measuring {args.frames} frames and "
+            f"{args.executions} executions")
         frames.clear()
         need = WARMUP_FRAMES + args.frames
         deadline = time.monotonic() + need / args.fps * 4 + 60.0
-        while len(frames) < need:
+        sampling_until = math.inf  # once the frames are in: the bound on the executions
+        while len(frames) < need or len(probe.first_setpoint_ms) < args.executions:
             if arm_sub is not None and probe.heard:
                 node.destroy_subscription(arm_sub)
                 arm_sub = None
-            if time.monotonic() > deadline:
+            if len(frames) < need and time.monotonic() > deadline:
                 procs.check_alive()
                 raise CellError(f"only {len(frames)} of {need} camera frames arrived in time")
-            if latest and execute.get_subscription_count() > 0 \
-                    and probe.due(time.monotonic()):
-                probe.sent(time.monotonic())
-                execute.publish(latest[0])
-            executor.spin_once(timeout_sec=0.05)
-        measured = sorted(frames)[:need]
+            if len(frames) >= need and sampling_until == math.inf:
+                missing = args.executions - len(probe.first_setpoint_ms)
+                sampling_until = time.monotonic() + missing * EXECUTION_SAMPLE_BOUND_S + 10.0
+            if time.monotonic() > sampling_until:
+                say(f"only {len(probe.first_setpoint_ms)} of {args.executions} executions "
+                    f"gave a first setpoint in time ({probe.counts})")
+                break
+            stop_if_due()
+            executor.spin_once(timeout_sec=0.02)
+        measured = sorted(frames)
         # Let the last frames through the chain (bounded) before counting what came out.
         settle = time.monotonic() + 2.0
         while time.monotonic() < settle:
@@ -284,6 +333,7 @@ def run_bench(args: argparse.Namespace, progress=None) -> dict:
         # finish (bounded), or the figure would never have a sample.
         settle = time.monotonic() + EXECUTION_WAIT_S
         while not probe.due(time.monotonic()) and time.monotonic() < settle:
+            stop_if_due()
             executor.spin_once(timeout_sec=0.05)
     finally:
         if executor is not None:

@@ -177,8 +177,36 @@ def test_latency_bench_resends_a_command_the_streamer_never_answered():
     probe.on_status({"state": ms.REFUSED, "reason": "a status nobody asked for"})
     assert probe.due(61.1)
     assert probe.counts == {"attempts": 3, "accepted": 1, "refused": 1, "aborted": 0,
-                            "unanswered": 1, "first_refusal": "IK failed: out of reach"}
+                            "stopped": 0, "unanswered": 1,
+                            "first_refusal": "IK failed: out of reach"}
     assert probe.first_setpoint_ms == [131.5]      # a refusal gives no setpoint figure
+    assert not probe.stop_due(1e6)                 # stop_after_s 0: executions run to their end
+
+
+def test_latency_bench_stops_each_accepted_execution_once_after_its_delay():
+    from ptpnet_ros import motion_status as ms
+    from ptpnet_ros.latency_bench import ExecutionProbe
+
+    probe = ExecutionProbe(stop_after_s=0.1)
+    probe.arm_heard()
+    probe.sent(0.0)
+    assert not probe.stop_due(5.0)                 # not accepted yet: nothing to stop
+    probe.on_status({"state": ms.ACCEPTED}, 1.0)
+    assert not probe.stop_due(1.05)
+    assert probe.stop_due(1.1)
+    probe.stop_requested()
+    assert not probe.stop_due(2.0)                 # once
+    assert not probe.due(2.0)                      # still executing until the streamer says so
+    probe.on_status({"state": ms.ABORTED, "reason": "stopped on request after 40 of 900",
+                     "first_setpoint_latency_ms": "88.0"}, 2.1)
+    assert probe.due(2.2) and probe.first_setpoint_ms == [88.0]
+    probe.sent(3.0)
+    probe.on_status({"state": ms.ACCEPTED}, 3.0)
+    probe.on_status({"state": ms.ABORTED, "reason": "/joint_states went stale",
+                     "first_setpoint_latency_ms": "95.0"}, 3.05)
+    assert not probe.stop_due(4.0)                 # over before its stop was due
+    assert probe.counts["stopped"] == 1 and probe.counts["aborted"] == 1
+    assert probe.first_setpoint_ms == [88.0, 95.0]
 
 
 def test_latency_bench_splits_the_chain_into_its_stages():
