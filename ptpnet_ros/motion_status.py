@@ -10,7 +10,8 @@ compares equal to the stamp it was made from).
 
 Streamer states (key ``state``): ``accepted`` (planned; streaming starts), ``refused`` (nothing
 moves; ``reason`` says why), ``done`` (every setpoint sent) and ``aborted`` (streaming stopped
-early; ``reason``).
+early; ``reason``: stale joint states at ERROR level, or "stopped on request …" at WARN after
+``~/stop``, whose setpoints brought the arm to rest and count in ``sent``).
 """
 
 from __future__ import annotations
