@@ -3,8 +3,9 @@ setpoint at 30 Hz, and whether inference keeps up, with every node its own proce
 
 The measurement is ROS work, and ``ptpnet_core`` never imports rclpy, so this target runs
 ``python -m ptpnet_ros.latency_bench --json`` (see that module for the figures) and returns its
-JSON; the nodes' progress and errors appear on stderr. ``--n`` is the number of frames (default
-150), ``--seed`` the scene's seed; the models are the shipped ones (``models/``).
+JSON; the nodes' progress and errors appear on stderr. ``--n`` is the least number of frames
+(default 150; the bench goes on until 100 executions have given a first-setpoint figure, about
+50 s), ``--seed`` the scene's seed; the models are the shipped ones (``models/``).
 """
 
 from __future__ import annotations
