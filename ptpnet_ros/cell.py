@@ -4,8 +4,11 @@
 Every node is its own process, ``python -m ptpnet_ros.<node> --ros-args --params-file
 config/<node>.yaml ...``, on a ROS domain of this run's own (so that runs and tests going on at
 the same time do not meet), with its log in ``--log-dir``. The runner waits (bounded) until the
-graph is up, then for each pick calls ``/sim_camera/reset`` (a new scene) and ``/pick_shoe``,
-and reads the coordinator's report. It prints the success rate (also per shoe family, from the
+graph is up, then for each pick calls ``/sim_camera/reset`` (a new scene), waits until
+``sim_arm`` has loaded that scene to judge against (``/sim_arm/scene_status``, bounded by
+``SCENE_WAIT_S``: the loading is the simulator's work, and done during the pick it took the
+cores from the perception chain, whose latency then rose with it), calls ``/pick_shoe``, and
+reads the coordinator's report. It prints the success rate (also per shoe family, from the
 scene each reset drew) and a latency table (median and p95 per stage), or with ``--json`` the
 figures (``per_shoe`` and ``per_family`` as ``ptpnet eval`` gives them). Shutdown is always
 clean: SIGINT to every node, a bounded wait, then SIGTERM and SIGKILL for any that is left;
@@ -51,6 +54,9 @@ READY = {
     "sim_arm": ("publisher", "/joint_states"),
     "pick_coordinator": ("service", "/pick_shoe"),
 }
+#: Longest wait, after a reset, for sim_arm to have loaded the new scene, seconds. Past it the
+#: pick goes ahead (sim_arm judges against the scene once loaded) and later picks do not wait.
+SCENE_WAIT_S = 15.0
 #: Stages of the latency table, in order: (report key, label).
 STAGES = (("image_to_trajectory_ms", "image → trajectory"),
           ("trajectory_to_robot_ms", "trajectory → robot frame"),
@@ -186,9 +192,13 @@ class CellClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.reports: list[dict] = []
+        self.scene_statuses: list[dict] = []
         self.node.create_subscription(
             DiagnosticStatus, "/pick_coordinator/report",
             lambda msg: self.reports.append(ms.status_values(msg)), qos.DIAGNOSTICS)
+        self.node.create_subscription(
+            DiagnosticStatus, "/sim_arm/scene_status",
+            lambda msg: self.scene_statuses.append(ms.status_values(msg)), qos.LATCHED)
         self.clients = {name: self.node.create_client(Trigger, name)
                         for name in ("/sim_camera/reset", "/pick_shoe")}
 
@@ -224,6 +234,22 @@ class CellClient:
             client.remove_pending_request(future)
             return None
         return future.result()
+
+    def scene_loaded(self, scene_index: object, timeout_s: float, check=None) -> dict | None:
+        """``sim_arm``'s status for scene ``scene_index`` (loaded or not), or None on timeout.
+
+        :param check: called between short waits (e.g. to notice a node that died).
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for status in self.scene_statuses:
+                if status.get("scene_index") == str(scene_index):
+                    return status
+            if time.monotonic() > deadline:
+                return None
+            self.spin_for(0.02)
+            if check is not None:
+                check()
 
     def report_for(self, call_index: int, timeout_s: float) -> dict | None:
         deadline = time.monotonic() + timeout_s
@@ -295,6 +321,7 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
             client.spin_for(0.1)
         figures["startup_s"] = time.monotonic() - t0
         say(f"graph up in {figures['startup_s']:.1f} s")
+        wait_for_scene = "sim_arm" in nodes and "sim_camera" in nodes
         for i in range(1, args.picks + 1):
             procs.check_alive()
             scene: dict = {}
@@ -304,13 +331,23 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
                     why = "no answer within 30 s" if reset is None else reset.message
                     raise CellError(f"/sim_camera/reset failed: {why}")
                 scene = _scene_of(reset.message)
+            scene_load_s = None
+            if wait_for_scene and "scene_index" in scene:
+                status = client.scene_loaded(scene["scene_index"], SCENE_WAIT_S,
+                                             procs.check_alive)
+                if status is None:
+                    wait_for_scene = False
+                    say(f"sim_arm reported no load of scene {scene['scene_index']} within "
+                        f"{SCENE_WAIT_S:g} s (is its judge off?); the picks no longer wait")
+                else:
+                    scene_load_s = _number(status.get("load_s"))
             t_call = time.monotonic()
             answer = client.call("/pick_shoe", args.timeout, procs.check_alive)
             if answer is None:
                 procs.check_alive()
                 raise CellError(f"no answer from /pick_shoe within {args.timeout:g} s")
             pick = {"success": bool(answer.success), "message": answer.message,
-                    "total_ms": (time.monotonic() - t_call) * 1e3}
+                    "total_ms": (time.monotonic() - t_call) * 1e3, "scene_load_s": scene_load_s}
             report = client.report_for(i, 5.0)
             if report is not None:
                 pick["outcome"] = report.get("outcome", "unknown")

@@ -14,7 +14,12 @@ Topics (all remappable):
   ``/sim_arm/pick_result`` (``diagnostic_msgs/DiagnosticStatus``, see
   :mod:`ptpnet_ros.motion_status`: ``outcome``, ``success``, ``message``,
   ``max_deviation_m`` (the largest distance of any tool point of the hook, E's origin, the
-  finger tip or the shaft top, from its planned path), ``stamp``, ``judge_ms``, ``shoe``).
+  finger tip or the shaft top, from its planned path), ``stamp``, ``judge_ms``, ``shoe``);
+  ``/sim_arm/scene_status`` (``diagnostic_msgs/DiagnosticStatus``, latched: ``loaded`` true or
+  false, ``scene_index``, ``shoe``, ``load_s``) once a scene from ``/sim/scene`` is ready to
+  judge against, or could not be used. Loading takes 0.2–0.8 s of CPU (the shoe and its cached
+  distance grid), which the cell runner lets pass before it calls ``/pick_shoe``: the
+  simulator's bookkeeping would otherwise share the cores with the pick it is about to judge.
 
 The arm follows each commanded position exactly, or through a first-order lag of time constant
 ``lag_time_constant_s``. A motion begins with the first setpoint after rest and ends when the
@@ -237,6 +242,7 @@ class _Judge:
         from ptpnet_core.expert import shoe_sdf
 
         config = self._node.judge_config
+        scene = None
         try:
             scene = json.loads(text)
             name = str(scene["shoe"])
@@ -248,14 +254,22 @@ class _Judge:
             sdf = shoe_sdf(shoe, config.sdf_voxel_m)
         except (ValueError, KeyError, TypeError, PtpnetError) as exc:
             self.scene = None
-            self._node.get_logger().error(
-                f"cannot use the scene on /sim/scene ({text[:200]!r}): {exc}")
+            message = f"cannot use the scene on /sim/scene ({text[:200]!r}): {exc}"
+            self._node.get_logger().error(message)
+            index = scene.get("scene_index", "") if isinstance(scene, dict) else ""
+            self._node.scene_status_pub.publish(ms.make_status(
+                NODE_NAME, ms.ERROR, message, {"loaded": False, "scene_index": index}))
             return
         self.scene = {"name": name, "shoe": shoe, "T_W_shoe": T_W_shoe, "sdf": sdf,
                       "seed": scene.get("seed")}
+        load_s = time.perf_counter() - t0
         self._node.get_logger().info(
             f"scene: {name} at ({T_W_shoe[0, 3]:.3f}, {T_W_shoe[1, 3]:.3f}) m, loaded in "
-            f"{time.perf_counter() - t0:.2f} s")
+            f"{load_s:.2f} s")
+        self._node.scene_status_pub.publish(ms.make_status(
+            NODE_NAME, ms.OK, f"scene {name} loaded in {load_s:.2f} s",
+            {"loaded": True, "scene_index": scene.get("scene_index", ""), "shoe": name,
+             "load_s": load_s}))
 
     def _judge(self, motion: Motion) -> DiagnosticStatus:
         from ptpnet_core.judge import judge_pick
@@ -326,6 +340,8 @@ class SimArm(Node):
         self._plans: collections.OrderedDict[str, np.ndarray] = collections.OrderedDict()
         self.result_pub = qos.create_publisher(self, DiagnosticStatus, "/sim_arm/pick_result",
                                                qos.DIAGNOSTICS)
+        self.scene_status_pub = qos.create_publisher(self, DiagnosticStatus,
+                                                     "/sim_arm/scene_status", qos.LATCHED)
         self._judge = (_Judge(self, self.config.robot_config or None) if self.config.judge
                        else None)
 

@@ -88,6 +88,9 @@ def test_one_pick_through_the_whole_cell(tmp_path, ros_domain_id, models):
             <= pick["total_ms"])
     if pick["outcome"] != "refused":
         assert figures["latency_ms"]["execution"]["n"] == 1
+    # The pick was called once sim_arm had loaded the scene it judges against.
+    assert pick["scene_load_s"] is not None and pick["scene_load_s"] > 0
+    assert "the picks no longer wait" not in stderr
     assert "pick 1/1: " in stderr
     assert figures["shutdown_clean"] is True, figures["shutdown"]
     assert set(figures["shutdown"]) == set(CELL_NODES)

@@ -501,6 +501,29 @@ def test_sim_arm_judges_its_first_motion_against_a_scene_that_comes_late(graph):
     assert result["shoe"] == "pump_000"
 
 
+def test_sim_arm_reports_each_scene_it_loaded_and_each_it_could_not_use(graph):
+    """The cell runner waits on these statuses before each pick (``ptpnet_ros.cell``)."""
+    arm(graph, judge=True)
+    scenes = graph.record(DiagnosticStatus, "/sim_arm/scene_status", qos.LATCHED,
+                          ms.status_values)
+    scene_pub = graph.probe.create_publisher(String, "/sim/scene", qos.LATCHED)
+    graph.wait_matched(scene_pub)
+    scene_pub.publish(String(data=json.dumps({
+        "shoe": "pump_000", "T_W_shoe": make_transform(rot_z(0.1), [0.5, 0.0, 0.0]).tolist(),
+        "seed": 0, "scene_index": 7})))
+    loaded = scenes.wait_for(lambda v: v.get("scene_index") == "7", "scene 7's status", 60.0)
+    assert loaded["loaded"] == "true" and loaded["shoe"] == "pump_000"
+    assert float(loaded["load_s"]) > 0
+    scene_pub.publish(String(data=json.dumps({
+        "shoe": "pump_000", "T_W_shoe": [[1, 0], [0, 1]], "seed": 0, "scene_index": 8})))
+    refused = scenes.wait_for(lambda v: v.get("scene_index") == "8", "scene 8's status", 60.0)
+    assert refused["loaded"] == "false"
+    scene_pub.publish(String(data="not json"))
+    garbage = scenes.wait_for(lambda v: v.get("scene_index") == "", "the bad scene's status",
+                              60.0)
+    assert garbage["loaded"] == "false"
+
+
 def test_planned_tool_paths_follow_the_slerped_hook(robot):
     """The deviation's reference: each tool point's path along the planned waypoints, as the
     streamer interpolates them; a turn in place sweeps the finger tip along an arc."""
