@@ -240,26 +240,26 @@ class CellClient:
 
         :param check: called between short waits (e.g. to notice a node that died).
         """
+        return self._wait_for(self.scene_statuses, "scene_index", scene_index, timeout_s,
+                              0.02, check)
+
+    def report_for(self, call_index: int, timeout_s: float) -> dict | None:
+        return self._wait_for(self.reports, "call", call_index, timeout_s, 0.05)
+
+    def _wait_for(self, statuses: list[dict], key: str, value: object, timeout_s: float,
+                  poll_s: float, check=None) -> dict | None:
+        """The first of ``statuses`` (filled by a subscription) whose ``key`` is ``value``,
+        spinning ``poll_s`` at a time until ``timeout_s``; None on timeout."""
         deadline = time.monotonic() + timeout_s
         while True:
-            for status in self.scene_statuses:
-                if status.get("scene_index") == str(scene_index):
+            for status in statuses:
+                if status.get(key) == str(value):
                     return status
             if time.monotonic() > deadline:
                 return None
-            self.spin_for(0.02)
+            self.spin_for(poll_s)
             if check is not None:
                 check()
-
-    def report_for(self, call_index: int, timeout_s: float) -> dict | None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            for report in self.reports:
-                if report.get("call") == str(call_index):
-                    return report
-            if time.monotonic() > deadline:
-                return None
-            self.spin_for(0.05)
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
