@@ -91,6 +91,7 @@ import numpy as np
 import yaml
 
 from ptpnet_core import rrt, se3
+from ptpnet_core.collision import PARALLEL_MIN_POSES
 from ptpnet_core.errors import ConfigError, GeometryError, ShoeFormatError
 from ptpnet_core.paths import config_dir
 from ptpnet_core.shoe import Shoe
@@ -604,6 +605,8 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
         goals = [(T_annotated, "the annotated goal (no search)")]
         reason_no_goal = ""
     search_s = time.perf_counter() - t_search
+    if goals:
+        _warm_up(checker, start_pose(shoe, config))
     t0 = time.perf_counter()
     if not goals:
         return ExpertPlan(shoe.name, seed, ExpertStatus.NO_GOAL, reason_no_goal, empty, empty,
@@ -688,6 +691,17 @@ def plan_expert(shoe: Shoe, config: ExpertConfig, seed: int,
                       attempt.rrt_path, time.perf_counter() - t0, edges.checks, iterations,
                       goal_S, goal_text, attempt.verdict, search_s, len(failures) + ok,
                       attempt.placement_clearance_m)
+
+
+def _warm_up(checker: ShoeChecker, T_S_E: np.ndarray) -> None:
+    """Compile (or load from numba's cache) the planner's kernels before its clock starts:
+    the RRT's pose kernels and the clearance kernel in both its one-thread and its parallel
+    form (the goal search may have used only one). With a cold cache the compilation took
+    longer than the 2 s budget, and a shoe that plans in 0.2 s failed with ``time_limit``
+    after 0 iterations."""
+    rrt.warm_up()
+    for count in (1, PARALLEL_MIN_POSES):
+        checker.clearance(np.repeat(T_S_E[None], count, axis=0))
 
 
 def _robust_floor(judge_config) -> float:

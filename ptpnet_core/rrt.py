@@ -267,6 +267,22 @@ def interpolate(T_a: np.ndarray, T_b: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
+def warm_up() -> float:
+    """Compile (or load from numba's cache) this module's kernels on one pose, so that a
+    planner's first iterations do not pay for it: the first compilation takes seconds, which a
+    cold cache would otherwise charge to the plan's time budget. Returns the seconds it took."""
+    t0 = time.perf_counter()
+    T_a = np.eye(4)
+    T_b = np.eye(4)
+    T_b[:3, :3] = se3.rot_z(0.5)
+    T_b[0, 3] = 0.01
+    interpolate(T_a, T_b, np.array([0.0, 0.5, 1.0]))
+    motion_bound(T_a[None], T_b[None], 0.1)
+    edge_step_count(T_a, T_b, 0.1, 0.01)
+    quaternions(T_b[None, :3, :3])
+    return time.perf_counter() - t0
+
+
 # ---------------------------------------------------------------------------------------------
 # Edge geometry
 

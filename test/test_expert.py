@@ -6,6 +6,7 @@ and rotation sampling on their own."""
 import dataclasses
 import itertools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -312,3 +313,26 @@ def test_a_clearance_ladder_must_decrease_below_the_clearance(fallbacks):
     with pytest.raises(ConfigError, match="approach_clearance_fallbacks_m"):
         expert.ExpertConfig(approach_clearance_m=0.015, approach_clearance_fallbacks_m=fallbacks)
 
+
+
+def test_compiling_the_planners_kernels_is_not_charged_to_its_time_budget(
+        config, shoes_and_checkers, monkeypatch):
+    # A cold numba cache compiles the RRT's kernels on the first plan: that took longer than
+    # the 2 s budget, and a valid shoe failed with time_limit after 0 iterations. The warm-up
+    # stands in for such a compilation here by outlasting the whole budget.
+    shoe, checker = shoes_and_checkers("sneaker_000")
+    compiled = []
+    warm_up = expert._warm_up
+
+    def slow_warm_up(*args):
+        warm_up(*args)
+        compiled.append(True)
+        clock = time.perf_counter() + config.time_limit_s + 0.2
+        while time.perf_counter() < clock:
+            pass
+
+    monkeypatch.setattr(expert, "_warm_up", slow_warm_up)
+    plan = expert.plan_expert(shoe, config, 7, checker)
+    assert compiled, "plan_expert did not warm its kernels up"
+    assert plan.success, plan.reason
+    assert plan.plan_time_s < config.time_limit_s
