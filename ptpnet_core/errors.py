@@ -29,3 +29,12 @@ class ShoeFormatError(PtpnetError, ValueError):
 
 class RenderError(PtpnetError, ValueError):
     """A scene cannot be rendered as asked (shoe outside the view, bad pose, bad size)."""
+
+
+def describe_exception(exc: BaseException, limit: int = 200) -> str:
+    """``exc`` as ``"TypeName: first line of its message"`` (at most ``limit`` characters of
+    it), or just ``"TypeName"`` when the message is empty: for wrapping an exception raised by
+    a library (zipfile, zlib, the unpickler) into a one-line ``PtpnetError`` message."""
+    lines = str(exc).strip().splitlines()
+    name = type(exc).__name__
+    return f"{name}: {lines[0][:limit]}" if lines else name

@@ -31,7 +31,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from ptpnet_core.errors import GeometryError, MeshFormatError
+from ptpnet_core.errors import GeometryError, MeshFormatError, describe_exception
 from ptpnet_core.mesh import TriangleMesh
 
 #: Most nodes a grid may have (float32 values; building needs about 30 bytes a node).
@@ -480,8 +480,12 @@ class SignedDistanceGrid:
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
-            raise MeshFormatError(f"cannot read signed-distance grid {path}: {exc}") from exc
+        except Exception as exc:
+            # A truncated or damaged npz fails inside zipfile, zlib or numpy's header parser
+            # with almost any exception type (BadZipFile, zlib.error, EOFError, KeyError,
+            # TokenError …); every one means "not a readable grid".
+            raise MeshFormatError(f"cannot read signed-distance grid {path}: "
+                                  f"{describe_exception(exc)}") from exc
         missing = {"values", "origin", "voxel_m", "key", "format_version"} - set(arrays)
         if missing:
             raise MeshFormatError(f"signed-distance grid {path} lacks {sorted(missing)}")

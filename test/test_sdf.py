@@ -12,7 +12,7 @@ from ptpnet_core.errors import GeometryError, MeshFormatError
 from ptpnet_core.mesh import TriangleMesh
 from ptpnet_core.mesh_io import read_mesh
 from ptpnet_core.paths import scans_dir
-from ptpnet_core.sdf import BAND_VOXELS, SignedDistanceGrid, grid_cache_key
+from ptpnet_core.sdf import BAND_VOXELS, SignedDistanceGrid, cached_grid, grid_cache_key
 
 H = 0.002
 # Far from the surface a node holds the exact distance to a nearby triangle (not always the
@@ -435,6 +435,32 @@ def test_bad_files(tmp_path, grids):
              voxel_m=0.002, key="", format_version=1)
     with pytest.raises(MeshFormatError, match="inconsistent: grid values must have shape"):
         SignedDistanceGrid.load(tmp_path / "bad.npz")
+
+
+def _damaged(data: bytes) -> dict[str, bytes]:
+    """Damaged copies of an npz file's bytes: cut short at several lengths, and with bytes
+    overwritten inside a compressed member and at the start of the central directory."""
+    out = {f"cut_{n}": data[:n] for n in (0, 10, 5000, len(data) // 2, len(data) - 10)}
+    for name, at in (("member", len(data) // 3), ("directory", data.rindex(b"PK\x01\x02"))):
+        changed = bytearray(data)
+        changed[at:at + 8] = b"\xff" * 8
+        out[name] = bytes(changed)
+    return out
+
+
+def test_a_damaged_file_is_named_and_a_damaged_cache_entry_is_rebuilt(tmp_path):
+    mesh = MESHES["pocket_box"]
+    grid = cached_grid(mesh, H, cache_dir=tmp_path, padding_m=0.01)
+    (entry,) = tmp_path.glob("*.npz")
+    good = entry.read_bytes()
+    for what, data in _damaged(good).items():
+        entry.write_bytes(data)
+        with pytest.raises(MeshFormatError, match=f"cannot read signed-distance grid {entry}"):
+            SignedDistanceGrid.load(entry)
+        rebuilt = cached_grid(mesh, H, cache_dir=tmp_path, padding_m=0.01)
+        np.testing.assert_array_equal(rebuilt.values, grid.values, err_msg=what)
+        # The damaged entry was replaced with a good one.
+        np.testing.assert_array_equal(SignedDistanceGrid.load(entry).values, grid.values)
 
 
 def test_bad_input(grids):
