@@ -799,8 +799,10 @@ class RobotModel:
             segment_pose = _SegmentInterpolator(A, B, self._pin)
             length = segment_pose.length_m
             s = 0.0
-            # As after a success: twice the last accepted step (the first segment: whole).
-            step = 1.0 if last_m is None else min(1.0, 2.0 * last_m / max(length, 1e-12))
+            # As after a success: twice the last accepted step (the first segment, and the
+            # one after a repeated waypoint, whose step had no length: whole). A zero step
+            # never advanced, and a trajectory with a waypoint given twice hung the streamer.
+            step = 1.0 if not last_m else min(1.0, 2.0 * last_m / max(length, 1e-12))
             while s < 1.0:
                 s_new = 1.0 if s + step >= 1.0 - 1e-9 else s + step
                 T_new = segment_pose(s_new) if s_new < 1.0 else B

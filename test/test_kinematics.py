@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from ptpnet_core.kinematics import (
 )
 from ptpnet_core.paths import config_dir
 from ptpnet_core.se3 import interpolate_poses, is_rotation, make_transform, rot_y, rot_z
+from ptpnet_core.timing import time_joint_path
 
 # A hook mount that does not depend on hook.yaml: E 0.2 m out along the flange's z, turned so
 # that E's z points back up the shaft (as the real mount).
@@ -239,6 +241,29 @@ def test_trajectory_ik_follows_the_planned_path_within_the_bound(robot):
         for p in robot.fk_batch(q0 + steps[:, None] * (q1 - q0))[:, :3, 3]:
             assert _distance_to_planned_path(p, W) <= 0.005
         assert np.abs(q1 - q0).max() <= robot.ik.max_joint_step_rad
+
+
+@pytest.mark.parametrize("repeated", [0, 3, 6, 7])
+def test_trajectory_ik_passes_a_waypoint_given_twice(robot, repeated):
+    # A zero-length segment's step has no length; the segment after it once started from a
+    # zero step that never advanced, and the streamer hung on such a trajectory (a stop
+    # request then went unanswered). Run in a thread so that a hang fails instead of blocking.
+    W = pick_waypoints()
+    W[repeated + 1] = W[repeated]
+    solved = []
+    worker = threading.Thread(target=lambda: solved.append(
+        robot.solve_trajectory_ik(W, robot.home)), daemon=True)
+    worker.start()
+    worker.join(120)
+    assert solved, "solve_trajectory_ik did not return"
+    path = solved[0]
+    for i, row in enumerate(path.waypoint_rows):
+        np.testing.assert_allclose(path.poses_base[row], W[i])
+    rows = path.waypoint_rows
+    np.testing.assert_allclose(path.positions[rows[repeated + 1]], path.positions[rows[repeated]],
+                               atol=1e-6)
+    timed = time_joint_path(path, robot.limits)
+    np.testing.assert_allclose(timed.positions[-1], path.positions[-1], atol=1e-9)
 
 
 def test_trajectory_ik_densifies_where_the_joint_line_would_stray(robot):
