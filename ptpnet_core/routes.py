@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ptpnet_core import se3
-from ptpnet_core.errors import GeometryError, PtpnetError
+from ptpnet_core.errors import GeometryError, PtpnetError, describe_exception
 from ptpnet_core.refine import (
     RefineConfig,
     Refinement,
@@ -160,9 +160,11 @@ class RouteLibrary:
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError, EOFError) as exc:
+        except Exception as exc:
+            # A truncated or damaged npz fails inside zipfile, zlib or numpy's header parser
+            # with almost any exception type (BadZipFile, zlib.error, EOFError, KeyError …).
             raise RouteLibraryError(f"{path} is not a readable .npz route library: "
-                                    f"{exc}") from None
+                                    f"{describe_exception(exc)}") from None
         missing = [k for k in ("format", "version", "names", "families", "routes_goal")
                    if k not in arrays]
         if missing:

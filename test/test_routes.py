@@ -145,6 +145,18 @@ def test_the_library_file_round_trips_without_pickle_and_bad_files_are_named(tmp
              routes_goal=library.routes_goal[:1])
     with pytest.raises(RouteLibraryError, match="version 2"):
         RouteLibrary.load(newer)
+    # Cut short or damaged (as a copy interrupted part way leaves it): named, never a
+    # zipfile or zlib traceback.
+    whole = path.read_bytes()
+    damaged = bytearray(whole)
+    directory = whole.rindex(b"PK\x01\x02")
+    damaged[directory:directory + 8] = b"\xff" * 8
+    for n, data in enumerate((b"", whole[:10], whole[:len(whole) // 2], bytes(damaged))):
+        cut = tmp_path / f"cut{n}.npz"
+        cut.write_bytes(data)
+        with pytest.raises(RouteLibraryError, match=rf"cut{n}\.npz is not a readable \.npz "
+                                                    "route library"):
+            RouteLibrary.load(cut)
     nan = library.routes_goal.copy()
     nan[0, 1, 0, 3] = np.nan
     bad = tmp_path / "nan.npz"
