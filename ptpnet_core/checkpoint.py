@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_core.errors import ConfigError, PtpnetError, describe_exception
 from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig
 from ptpnet_core.models.unet import UNet, UNetConfig
 
@@ -130,13 +130,16 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> dict:
                               f"{sorted(KINDS)}")
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): not a ptpnet checkpoint")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
         # Arbitrary bytes fail inside the unpickler with almost any exception type (IndexError,
-        # KeyError, UnpicklingError, BadZipFile …); every one means "not a checkpoint".
+        # KeyError, UnpicklingError, BadZipFile …), some with no message at all (EOFError());
+        # every one means "not a checkpoint".
         raise CheckpointError(f"{path} is not a readable ptpnet checkpoint: "
-                              f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}") from None
+                              f"{describe_exception(exc)}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a ptpnet checkpoint (no format={FORMAT!r} entry)")
     missing = [k for k in REQUIRED_KEYS if k not in data]

@@ -75,6 +75,18 @@ def test_a_file_that_is_not_a_checkpoint(tmp_path):
         load_checkpoint(other)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"checkpoint .*empty\.pt is empty \(0 bytes\): "
+                                              "not a ptpnet checkpoint"):
+        load_checkpoint(empty)
+    # A file the unpickler rejects with an exception that has no message (EOFError()) is
+    # still named, with the exception's type.
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(b"\x80\x02")  # a pickle protocol header and nothing more
+    with pytest.raises(CheckpointError, match=r"cut\.pt is not a readable ptpnet checkpoint: "
+                                              r"EOFError$"):
+        load_checkpoint(cut)
 
 
 class Payload:
