@@ -1,6 +1,8 @@
 """The ``main()`` every ptpnet node shares: init, build the node, spin, exit quietly on Ctrl-C or
 external shutdown, always destroy the node, and turn a ``PtpnetError`` raised while building
-it (bad parameters, missing model file) into one fatal log line and exit status 1.
+it (bad parameters, missing model file) into one fatal log line and exit status 1. An
+exception a callback raises once the node serves is logged and its input dropped
+(``CallbackFailures``): the node keeps serving.
 
 Jazzy's ``rclpy.init()`` returns None, so this is the try/finally form of
 ros2/demos ``demo_nodes_py`` (jazzy branch), not rolling's ``with rclpy.init():``.
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import os
 import signal
+import traceback
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -41,9 +44,12 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_ros.log_throttle import ThrottledLog
 
 #: Longest wait inside the executor, so that Ctrl-C is acted on within it.
 SPIN_WAIT_S = 0.1
+#: Shortest time between two error lines of one kind of callback failure, seconds.
+CALLBACK_FAILURE_LOG_S = 2.0
 #: Environment variable that picks the executor of single-threaded nodes: "events" (default)
 #: or "single".
 EXECUTOR_ENV = "PTPNET_EXECUTOR"
@@ -90,6 +96,32 @@ class _StopRequest:
             signal.signal(signum, self)
 
 
+class CallbackFailures:
+    """What ``run_node`` does with an exception a callback raised while the node serves: the
+    input it was handling is dropped, the node goes on. One error line per kind of failure
+    every ``CALLBACK_FAILURE_LOG_S`` (with how many since), the traceback with the first line
+    of a kind that is not a ``PtpnetError`` (that one is a bug, and the line should say
+    where). Before this, a core check raising inside a callback (a depth image with negative
+    values reaching ``segmentation``, an overflowing pose reaching ``camera_to_robot``) ended
+    the node with "cannot start"."""
+
+    def __init__(self, logger) -> None:
+        self._log = ThrottledLog(logger, CALLBACK_FAILURE_LOG_S)
+        self._traced: set[str] = set()
+
+    @property
+    def counts(self):
+        return self._log.counts
+
+    def report(self, exc: BaseException) -> None:
+        kind = type(exc).__name__
+        text = f"a callback failed and its input was dropped; still serving: {kind}: {exc}"
+        if not isinstance(exc, PtpnetError) and kind not in self._traced:
+            self._traced.add(kind)
+            text += "\n" + "".join(traceback.format_exception(exc)).rstrip()
+        self._log.report(kind, text, level="error")
+
+
 def run_node(make_node: Callable[[], Node], logger_name: str,
              args: Sequence[str] | None = None, threads: int = 1) -> int:
     """Run one node until shutdown.
@@ -100,7 +132,8 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
     :param threads: 1 spins every callback in this thread (``EventsExecutor``, see the module
         docstring); more lets callbacks of different callback groups run at once
         (``MultiThreadedExecutor``).
-    :returns: the process exit status: 0 after a clean shutdown, 1 if the node refused to start.
+    :returns: the process exit status: 0 after a clean shutdown, 1 if the node refused to start
+        (a ``PtpnetError`` while building it).
     """
     stop = _StopRequest()
     stop.install(signal.SIGINT, signal.SIGTERM)
@@ -108,23 +141,30 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
     node: Node | None = None
     executor: Executor | None = None
     try:
-        # The executor first: a bad PTPNET_EXECUTOR is refused before the node loads models.
-        executor = make_executor(threads)
-        node = make_node()
-        executor.add_node(node)
+        try:
+            # The executor first: a bad PTPNET_EXECUTOR is refused before the node loads
+            # models.
+            executor = make_executor(threads)
+            node = make_node()
+            executor.add_node(node)
+        except PtpnetError as exc:
+            rclpy.logging.get_logger(logger_name).fatal(f"cannot start: {exc}")
+            return 1
+        failures = CallbackFailures(node.get_logger())
         # Bounded waits, so that a stop request is seen within SPIN_WAIT_S.
         while rclpy.ok() and not stop.requested:
-            executor.spin_once(timeout_sec=SPIN_WAIT_S)
+            try:
+                executor.spin_once(timeout_sec=SPIN_WAIT_S)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:
+                # A callback that was publishing when Ctrl-C shut the context down raises
+                # rclpy's RCLError ("publisher's context is invalid"): that is the shutdown.
+                if not rclpy.ok() or stop.requested:
+                    break
+                failures.report(exc)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        # A callback that was publishing when Ctrl-C shut the context down raises rclpy's
-        # RCLError ("publisher's context is invalid"): that is the shutdown, not a failure.
-        if rclpy.ok():
-            raise
-    except PtpnetError as exc:
-        rclpy.logging.get_logger(logger_name).fatal(f"cannot start: {exc}")
-        return 1
     finally:
         # A second Ctrl-C or a SIGTERM during the teardown ends the process at once.
         for signum in (signal.SIGINT, signal.SIGTERM):

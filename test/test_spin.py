@@ -149,3 +149,54 @@ def test_make_executor_serves_a_node_of_its_own_context(ros_context, monkeypatch
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
     assert heard and heard[0] == "here"
+
+
+# A node whose timer fails on its first ticks, as a callback fails on a garbage message: a
+# core check (a PtpnetError) twice, a bug (a ValueError) once, then it serves.
+FAILING = textwrap.dedent("""
+    import sys
+    from rclpy.node import Node
+    from ptpnet_core.errors import GeometryError
+    from ptpnet_ros.spin import run_node
+
+    class Failing(Node):
+        def __init__(self):
+            super().__init__("failing")
+            self.ticks = 0
+            self.create_timer(0.05, self.tick)
+
+        def tick(self):
+            self.ticks += 1
+            if self.ticks <= 2:
+                raise GeometryError(f"transform {self.ticks} holds NaN or inf")
+            if self.ticks == 3:
+                raise ValueError("a bug in a callback")
+            print(f"served tick {self.ticks}", flush=True)
+
+    sys.exit(run_node(Failing, "failing"))
+""")
+
+
+def test_a_callback_that_raises_is_logged_and_the_node_keeps_serving(tmp_path):
+    script = tmp_path / "failing_node.py"
+    script.write_text(FAILING)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("served tick 4"), (line, proc.poll())
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, (proc.returncode, err)
+    assert "cannot start" not in err
+    assert ("a callback failed and its input was dropped; still serving: GeometryError: "
+            "transform 1 holds NaN or inf") in err
+    # The second one of a kind within the throttle period is counted, not logged.
+    assert err.count("still serving: GeometryError") == 1, err
+    # A failure that is not a PtpnetError is a bug: its line carries the traceback.
+    bug = err[err.index("ValueError: a bug in a callback"):]
+    assert "Traceback (most recent call last)" in bug and "in tick" in bug
