@@ -85,8 +85,17 @@ class CameraToRobotNode(Node):
         except ConversionError as exc:
             self.log.report("pose", f"trajectory dropped: {exc}", level="error")
             return
-        self.pub.publish(matrices_to_pose_array(to_base(self.T_base_camera, T_camera_E),
-                                                self.config.base_frame, msg.header.stamp))
+        with np.errstate(over="ignore", invalid="ignore"):
+            T_base_E = to_base(self.T_base_camera, T_camera_E)
+        if not np.isfinite(T_base_E).all():
+            # Finite in the camera frame but beyond float range once moved (1e308 m).
+            self.log.report("pose", "trajectory dropped: its poses overflow when moved into "
+                                    f"'{self.config.base_frame}' (positions up to "
+                                    f"{np.abs(T_camera_E[:, :3, 3]).max():.3g} m)",
+                            level="error")
+            return
+        self.pub.publish(matrices_to_pose_array(T_base_E, self.config.base_frame,
+                                                msg.header.stamp))
         self.published += 1
 
 

@@ -29,7 +29,7 @@ import torch
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from ptpnet_core.errors import ConfigError, GeometryError
+from ptpnet_core.errors import ConfigError, GeometryError, PtpnetError
 from ptpnet_core.mask_completion import CompletionConfig
 from ptpnet_core.paths import models_dir
 from ptpnet_core.predictor import MaskPredictor
@@ -164,6 +164,11 @@ class SegmentationNode(Node):
                                       self.config.zoom, self.config.completion)
         except GeometryError as exc:
             self.log.report("completion", f"frame skipped: {exc}", level="error")
+            return
+        except PtpnetError as exc:
+            # The images themselves (negative depth on a remapped input, say): the ingest
+            # cleans what a camera sends, but this input is public.
+            self.log.report("frame", f"frame skipped: {exc}", level="error")
             return
         mask = segmented.mask
         if segmented.zoom.on_objects and segmented.zoom.windows:

@@ -614,7 +614,15 @@ def test_segmentation_drops_a_frame_whose_camera_info_does_not_fit(rig_of, frame
     rig.spin_until(lambda: "camera_info" in rig.node.log.last, "the camera_info log line")
     assert "camera_info is 30x40 but the images are 60x80" in rig.node.log.last["camera_info"]
     assert probe.mask == []
-    probe.send(frame, 1)  # still serving
+    # Negative depth on this public input (the ingest would have cleaned it): skipped.
+    for pub, msg in zip(probe.pubs, (
+            image_to_msg(frame.gray, "mono8", stamp(1), FRAME),
+            image_to_msg(np.full_like(frame.depth_m, -5.0), "32FC1", stamp(1), FRAME),
+            camera_to_camera_info(frame.camera, FRAME, stamp(1))), strict=True):
+        pub.publish(msg)
+    rig.spin_until(lambda: "frame" in rig.node.log.last, "the negative depth's log line")
+    assert "depth image has negative values" in rig.node.log.last["frame"]
+    probe.send(frame, 2)  # still serving
     rig.spin_until(lambda: len(probe.mask) == 1, "the next frame's mask")
 
 
@@ -904,7 +912,7 @@ def test_inference_never_builds_a_backlog(rig_of, frame, tmp_path):
 
 def test_camera_to_robot_applies_the_calibration(rig_of, tmp_path):
     from ptpnet_core.se3 import matrix_to_quaternion
-    from ptpnet_ros.camera_to_robot import CameraToRobotNode
+    from ptpnet_ros.camera_to_robot import CameraToRobotNode, to_base
 
     rng = np.random.default_rng(8)
     R = sample_uniform_rotations(rng, 1)[0]
@@ -936,6 +944,14 @@ def test_camera_to_robot_applies_the_calibration(rig_of, tmp_path):
     pub.publish(matrices_to_pose_array(T_camera_E, "base_link", stamp(2)))
     rig.spin_until(lambda: node.log.counts["frame"] == 1, "the wrong-frame trajectory")
     assert "in frame 'base_link', expected 'camera_color_optical_frame'" in node.log.last["frame"]
+    # Finite in the camera frame, beyond float range in base_link: dropped, not a dead node.
+    huge = T_camera_E.copy()
+    huge[:, :3, 3] = np.sign(R[0]) * 1.7e308
+    with np.errstate(over="ignore"):
+        assert not np.isfinite(to_base(T_base_camera, huge)).all()
+    pub.publish(matrices_to_pose_array(huge, FRAME, stamp(2)))
+    rig.spin_until(lambda: node.log.counts["pose"] == 2, "the overflowing trajectory")
+    assert "overflow when moved into 'base_link'" in node.log.last["pose"]
     pub.publish(matrices_to_pose_array(T_camera_E[:3], FRAME, stamp(3)))
     rig.spin_until(lambda: len(out) == 2, "a good trajectory after the bad ones")
     assert same_stamp(out[1].header.stamp, stamp(3)) and node.published == 2
