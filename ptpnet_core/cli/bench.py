@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from ptpnet_core.cli.options import non_negative_int, positive_int
 from ptpnet_core.cli.output import print_json, print_table
 
 TARGETS = {
@@ -26,8 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Benchmarks: " + "; ".join(f"{k}: {v}"
                                                               for k, v in TARGETS.items()))
     p.add_argument("target", choices=sorted(TARGETS))
-    p.add_argument("--n", type=int, default=None, help="repetitions (target-specific default)")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--n", type=positive_int, default=None,
+                   help="repetitions (target-specific default)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="random seed")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=run)
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ptpnet_core.cli.options import non_negative_int
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -16,7 +18,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--shoe", required=True, metavar="NAME",
                    help="generated (sneaker_000), scan name or shoe-model folder")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--seed", type=int, default=0, help="seed for materials, light and noise")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed for materials, light and noise")
     p.add_argument("--rig", type=Path, default=None, metavar="YAML",
                    help="rig settings (default config/rig.yaml)")
     p.add_argument("--stops", type=int, default=None, metavar="N",

@@ -12,6 +12,8 @@ import signal
 import subprocess
 import sys
 
+from ptpnet_core.cli.options import non_negative_int
+
 #: Every node of the cell, in start order (perception first, the service last).
 CELL_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_to_robot",
               "trajectory_streamer", "sim_arm", "pick_coordinator")
@@ -20,7 +22,8 @@ CELL_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The runner's options (shared by ``ptpnet cell`` and ``python -m ptpnet_ros.cell``)."""
     parser.add_argument("--picks", type=int, default=10, help="picks to make (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scenes")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the simulated scenes")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--timeout", type=float, default=120.0,
                         help="longest wait for one /pick_shoe answer, seconds (default 120)")

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+from ptpnet_core.cli.options import non_negative_int
 from ptpnet_core.cli.output import print_json, print_table
 
 DEFAULT_SHOES = ("sneaker_000", "11pro_SL_TRX_FG")
@@ -22,7 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory")
     p.add_argument("--shoes", nargs="+", default=list(DEFAULT_SHOES), metavar="NAME",
                    help=f"shoes to show and capture (default: {' '.join(DEFAULT_SHOES)})")
-    p.add_argument("--seed", type=int, default=0, help="seed for materials, light and noise")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed for materials, light and noise")
     p.add_argument("--json", action="store_true", help="print a summary as JSON")
     p.set_defaults(func=run)
 

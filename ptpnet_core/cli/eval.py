@@ -7,6 +7,7 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
+from ptpnet_core.cli.options import non_negative_int
 from ptpnet_core.cli.output import print_json, print_table
 
 
@@ -29,7 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--unet", type=Path, default=None, metavar="DIR",
                    help="UNet model folder (default models/unet)")
     p.add_argument("--n", type=int, default=50, metavar="N", help="trials (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the trials (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of the trials (default 0)")
     p.add_argument("--gt-mask", action="store_true",
                    help="use the rendered ground-truth mask instead of the UNet")
     p.add_argument("--no-refine", action="store_true",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from ptpnet_core.cli.options import non_negative_int
 from ptpnet_core.cli.output import print_json, print_table
 from ptpnet_core.errors import ConfigError
 
@@ -26,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("experiment", choices=sorted(EXPERIMENTS), help="which experiment")
     p.add_argument("--trials", type=int, default=None,
                    help="attempts per cell (default from config/judge.yaml)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the placement errors")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the placement errors")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=run)
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ptpnet_core.cli.options import non_negative_int
 from ptpnet_core.cli.output import print_json, print_table
 
 _PANEL_PX = (640, 420)  # width, height of each view
@@ -20,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "frame S with the RRT expert (config/planner.yaml).")
     p.add_argument("--shoe", required=True, metavar="NAME",
                    help="generated (pump_003) or scan name, or a shoe-model folder")
-    p.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="planner seed (default 0)")
     p.add_argument("--config", type=Path, default=None,
                    help="planner YAML (default config/planner.yaml)")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ptpnet_core.cli.options import non_negative_int
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -30,7 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--distractors", type=int, default=0, metavar="N",
                    help="random boxes and cylinders on the table (default 0)")
     p.add_argument("--no-noise", action="store_true", help="write the noise-free depth")
-    p.add_argument("--seed", type=int, default=0, help="seed for materials, light and noise")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed for materials, light and noise")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--json", action="store_true", help="print paths and figures as JSON")
     p.set_defaults(func=run)

@@ -1,0 +1,50 @@
+"""The ``ptpnet`` entry point as a whole: bad option values are usage errors named by argparse,
+and failures of the files a verb reads and writes are one line on stderr, never a traceback."""
+
+from __future__ import annotations
+
+import pytest
+
+from ptpnet_core.cli import build_parser, main
+
+# Each verb with a --seed, with its other required arguments.
+SEEDED = {
+    "render": ["render", "--shoe", "sneaker_000", "--out", "r"],
+    "plan": ["plan", "--shoe", "sneaker_000"],
+    "capture": ["capture", "--shoe", "sneaker_000", "--out", "r"],
+    "shoes show": ["shoes", "show", "sneaker_000", "--png", "s.png"],
+    "demo": ["demo"],
+    "eval": ["eval", "--model", "m"],
+    "experiments": ["experiments", "1"],
+    "bench": ["bench", "plan"],
+    "cell": ["cell"],
+}
+
+
+def usage_error(argv: list[str], capsys) -> str:
+    """The stderr of ``ptpnet ARGV``, which must stop in argparse with exit code 2."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("verb", sorted(SEEDED))
+def test_a_negative_seed_is_a_usage_error_of_every_verb(verb, capsys):
+    err = usage_error([*SEEDED[verb], "--seed", "-1"], capsys)
+    assert "usage: ptpnet" in err
+    assert "argument --seed: must be an integer >= 0, got -1" in err
+    assert "Traceback" not in err
+    assert usage_error([*SEEDED[verb], "--seed", "x"], capsys).endswith(
+        "argument --seed: must be an integer, got 'x'\n")
+    assert build_parser().parse_args([*SEEDED[verb], "--seed", "0"]).seed == 0
+
+
+@pytest.mark.parametrize("target", ["plan", "render", "motion", "inference", "refine",
+                                    "completion", "latency"])
+def test_bench_refuses_a_count_below_one_and_keeps_none_for_the_default(target, capsys):
+    for n in ("0", "-3"):
+        err = usage_error(["bench", target, "--n", n], capsys)
+        assert f"argument --n: must be an integer >= 1, got {n}" in err
+    assert build_parser().parse_args(["bench", target]).n is None
+    assert build_parser().parse_args(["bench", target, "--n", "1"]).n == 1
