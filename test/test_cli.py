@@ -48,3 +48,55 @@ def test_bench_refuses_a_count_below_one_and_keeps_none_for_the_default(target, 
         assert f"argument --n: must be an integer >= 1, got {n}" in err
     assert build_parser().parse_args(["bench", target]).n is None
     assert build_parser().parse_args(["bench", target, "--n", "1"]).n == 1
+
+
+def test_an_output_path_that_is_a_file_is_one_line_naming_it(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    assert main(["render", "--shoe", "sneaker_000", "--out", str(afile)]) == 2
+    assert capsys.readouterr().err == f"ptpnet render: error: File exists: '{afile}'\n"
+    assert main(["shoes", "make", "sneaker_000", "--out", str(afile)]) == 2
+    assert capsys.readouterr().err == \
+        f"ptpnet shoes: error: Not a directory: '{afile / 'sneaker_000'}'\n"
+
+
+def test_a_cache_folder_that_cannot_be_made_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    monkeypatch.setenv("PTPNET_CACHE_DIR", str(afile / "cache"))
+    assert main(["plan", "--shoe", "sneaker_000"]) == 2
+    assert capsys.readouterr().err == \
+        f"ptpnet plan: error: Not a directory: '{afile / 'cache' / 'sdf'}'\n"
+
+
+@pytest.mark.parametrize(("raised", "message"), [
+    (IsADirectoryError(21, "Is a directory", "/tmp"), "Is a directory: '/tmp'"),
+    (PermissionError(13, "Permission denied", "a", None, "b"), "Permission denied: 'a' -> 'b'"),
+    (OSError(28, "No space left on device"), "No space left on device"),
+    (OSError("could not write out.png"), "could not write out.png"),
+])
+def test_an_os_error_of_a_verb_is_one_line_with_exit_code_2(raised, message, monkeypatch,
+                                                            capsys):
+    from ptpnet_core.cli import plan
+
+    def fail(args):
+        raise raised
+
+    monkeypatch.setattr(plan, "run", fail)
+    assert main(["plan", "--shoe", "sneaker_000"]) == 2
+    assert capsys.readouterr().err == f"ptpnet plan: error: {message}\n"
+
+
+def test_a_broken_pipe_still_ends_quietly(monkeypatch, capsys):
+    import sys
+
+    from ptpnet_core.cli import plan
+
+    def fail(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    closed = []
+    monkeypatch.setattr(plan, "run", fail)
+    monkeypatch.setattr(sys.stderr, "close", lambda: closed.append(True))
+    assert main(["plan", "--shoe", "sneaker_000"]) == 0
+    assert closed == [True] and capsys.readouterr().err == ""

@@ -35,8 +35,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def describe_os_error(exc: OSError) -> str:
+    """``exc`` as ``what: 'path'`` (``FileExistsError(17, 'File exists', 'out')`` →
+    ``File exists: 'out'``), naming both paths of a failed rename or link; an ``OSError``
+    raised with a message of its own is that message."""
+    if not exc.strerror:
+        return str(exc) or type(exc).__name__
+    text = exc.strerror
+    if exc.filename is not None:
+        text += f": {str(exc.filename)!r}"
+    if exc.filename2 is not None:
+        text += f" -> {str(exc.filename2)!r}"
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run one verb; a ``PtpnetError`` is reported as one line on stderr with exit code 2."""
+    """Run one verb; a ``PtpnetError``, or an ``OSError`` from the files and folders it reads
+    and writes (an output path that is a file, a cache folder that cannot be made, a full
+    disk), is reported as one line on stderr with exit code 2."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
@@ -49,6 +65,9 @@ def main(argv: list[str] | None = None) -> int:
         # Output piped into `head` and the like: stop quietly, as Unix tools do.
         sys.stderr.close()
         return 0
+    except OSError as exc:  # after BrokenPipeError, which is one
+        print(f"ptpnet {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
