@@ -100,3 +100,17 @@ def test_a_broken_pipe_still_ends_quietly(monkeypatch, capsys):
     monkeypatch.setattr(sys.stderr, "close", lambda: closed.append(True))
     assert main(["plan", "--shoe", "sneaker_000"]) == 0
     assert closed == [True] and capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("verb", [["plan", "--shoe", "sneaker_000"],
+                                  ["shoes", "show", "sneaker_000"]])
+def test_a_png_path_that_cannot_be_written_is_refused_before_any_work(verb, tmp_path, capsys):
+    no_suffix = tmp_path / "out_noext"
+    err = usage_error([*verb, "--png", str(no_suffix)], capsys)
+    assert f"argument --png: '{no_suffix}' does not end in an image extension (.png, .jpg" in err
+    err = usage_error([*verb, "--png", str(tmp_path)], capsys)
+    assert f"argument --png: '{tmp_path}' is a directory, expected an image file name" in err
+    assert not no_suffix.exists()
+    for name in ("sheet.png", "sheet.JPG", "new/sheet.webp"):
+        assert build_parser().parse_args([*verb, "--png", str(tmp_path / name)]).png == \
+            tmp_path / name

@@ -4,6 +4,10 @@ naming the option) before any work starts, never a traceback from deep inside a 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+#: Extensions ``cv2.imwrite`` writes with the OpenCV wheels the project uses.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 
 def _int(text: str) -> int:
@@ -29,3 +33,15 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
     return value
 
+
+def image_file(text: str) -> Path:
+    """``type=`` for an image to write (``--png``): a file name ending in one of
+    :data:`IMAGE_SUFFIXES` that is not an existing directory, checked before a long run whose
+    result would otherwise be lost when ``cv2.imwrite`` refuses the name at the end."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory, expected an image file name")
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} does not end in an image extension ({', '.join(IMAGE_SUFFIXES)})")
+    return path

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ptpnet_core.cli.options import non_negative_int
+from ptpnet_core.cli.options import image_file, non_negative_int
 from ptpnet_core.cli.output import print_json, print_table
 
 _PANEL_PX = (640, 420)  # width, height of each view
@@ -25,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None,
                    help="planner YAML (default config/planner.yaml)")
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
-    p.add_argument("--png", type=Path, default=None, metavar="FILE",
+    p.add_argument("--png", type=image_file, default=None, metavar="FILE",
                    help="also draw side and top views of the plan into this PNG")
     p.set_defaults(func=run)
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ptpnet_core.cli.options import non_negative_int
+from ptpnet_core.cli.options import image_file, non_negative_int
 from ptpnet_core.cli.output import print_json, print_table
 from ptpnet_core.errors import ConfigError
 
@@ -33,7 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     sh = verbs.add_parser("show", help="write a PNG sheet of renders of a shoe")
     sh.add_argument("name", metavar="NAME")
-    sh.add_argument("--png", type=Path, required=True, help="output PNG file")
+    sh.add_argument("--png", type=image_file, required=True,
+                    help="output image file (.png, .jpg, ...)")
     sh.add_argument("--seed", type=non_negative_int, default=0,
                     help="seed for materials and noise")
     sh.set_defaults(func=run_show)
