@@ -65,7 +65,7 @@ def load_shoe(folder: str | Path) -> Shoe:
     name = _string(yaml_path, fields, "name", required=True)
     family = _string(yaml_path, fields, "family", required=True)
     units = fields["units"]
-    if units not in UNITS_TO_M:
+    if not isinstance(units, str) or units not in UNITS_TO_M:  # a list or mapping is unhashable
         raise ShoeFormatError(
             f"{yaml_path}: units must be one of {', '.join(UNITS_TO_M)}, got {units!r}")
     scale = UNITS_TO_M[units]
