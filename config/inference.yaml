@@ -12,6 +12,7 @@ inference:
     sync:
       slop_s: 0.0           # segmentation gives its outputs one stamp
       queue_size: 10
+      jump_back_s: 1.0
     hook_config: ""         # empty: config/hook.yaml (the hook the refinement checks)
     # Depth-guided clearance (ptpnet_core.refine; beyond the paper): the predicted approach
     # waypoints are pushed off the shoe surface this frame's masked depth shows before the

@@ -12,3 +12,4 @@ rgbd_ingest:
     sync:
       slop_s: 0.015         # colour/depth/info of one frameset within 15 ms; sets are ~33 ms apart
       queue_size: 10        # messages held per stream while waiting for partners
+      jump_back_s: 1.0      # a stamp this much older than the last frameset restarts pairing

@@ -10,6 +10,7 @@ segmentation:
     sync:
       slop_s: 0.0           # rgbd_ingest gives its three outputs one stamp
       queue_size: 10
+      jump_back_s: 1.0
     # Depth-guided mask completion (ptpnet_core.mask_completion; beyond the paper): the UNet
     # picks which blob standing out of the table plane is the shoe, the depth gives its outline
     # where the UNet lost it (far shoes). enabled: false publishes the UNet's mask as it comes.

@@ -20,6 +20,11 @@ Rules:
 * A stream's queue holds at most ``queue_size`` messages; the oldest goes first (``overflow``).
 * A second message with a stamp already queued in its stream replaces the first
   (``duplicate``).
+* A message more than ``jump_back_s`` older than the last group emitted means the stamps
+  jumped back in time (a bag played in a loop, a camera or a simulation clock restarted): the
+  synchroniser forgets its queues and its last group and starts over with that message, and
+  the result says so (``jumped_back_ns``). Without this every later message was ``late`` until
+  the stamps caught up, which for a looped bag is never.
 """
 
 from __future__ import annotations
@@ -52,6 +57,10 @@ class SyncConfig:
     queue_size: int = field(default=10, metadata={
         "description": "messages kept per stream while waiting for their partners",
         "range": (1, 1000)})
+    jump_back_s: float = field(default=1.0, metadata={
+        "description": "a message this much older than the last group emitted means the "
+                       "stamps jumped back in time: the synchroniser starts over, seconds",
+        "range": (0.001, 3600.0)})
 
     def __post_init__(self) -> None:
         if isinstance(self.slop_s, bool) or not isinstance(self.slop_s, (int, float)) \
@@ -62,6 +71,10 @@ class SyncConfig:
                 or not 1 <= self.queue_size <= 1000:
             raise ConfigError(f"sync.queue_size must be an integer in [1, 1000], got "
                               f"{self.queue_size!r}")
+        if isinstance(self.jump_back_s, bool) or not isinstance(self.jump_back_s, (int, float)) \
+                or not 0.001 <= self.jump_back_s <= 3600.0:
+            raise ConfigError(f"sync.jump_back_s must be a number of seconds in [0.001, 3600], "
+                              f"got {self.jump_back_s!r}")
 
 
 @dataclass(frozen=True)
@@ -115,11 +128,23 @@ class SyncResult:
     :param group: stream name → message for an emitted group, or None.
     :param stamp_ns: the stamps of the group's messages by stream (empty without a group).
     :param dropped: messages given up on during this call.
+    :param jumped_back_ns: how far the stamps jumped back in time, when this message made the
+        synchroniser start over (0 otherwise); ``discarded`` messages were queued then.
     """
 
     group: dict[str, Any] | None
     stamp_ns: dict[str, int]
     dropped: tuple[Dropped, ...]
+    jumped_back_ns: int = 0
+    discarded: int = 0
+
+    def describe_jump(self) -> str:
+        """One log line about the jump back in time (empty without one)."""
+        if not self.jumped_back_ns:
+            return ""
+        return (f"stamps jumped back in time by {self.jumped_back_ns / NS_PER_S:.3f} s (a "
+                f"bag looped, a camera or clock restarted): pairing starts over, "
+                f"{self.discarded} queued message(s) discarded")
 
 
 @dataclass
@@ -128,6 +153,7 @@ class SyncStats:
 
     received: int = 0
     groups: int = 0
+    resets: int = 0
     dropped: dict[str, int] = field(default_factory=lambda: {
         "unpaired": 0, "late": 0, "overflow": 0, "duplicate": 0})
 
@@ -171,6 +197,24 @@ class ApproximateTimeSync:
                               f"{list(self.streams)}")
         self.stats.received += 1
         dropped: list[Dropped] = []
+        jumped_back_ns = discarded = 0
+        if self._watermark_ns is not None \
+                and self._watermark_ns - stamp_ns > round(self.config.jump_back_s * NS_PER_S):
+            jumped_back_ns = self._watermark_ns - stamp_ns
+            discarded = sum(len(q) for q in self._stamps.values())
+            for s in self.streams:
+                self._stamps[s].clear()
+                self._msgs[s].clear()
+            self._watermark_ns = None
+            self.stats.resets += 1
+        result = self._add(stream, stamp_ns, msg, dropped)
+        if jumped_back_ns:
+            result = SyncResult(result.group, result.stamp_ns, result.dropped, jumped_back_ns,
+                                discarded)
+        return result
+
+    def _add(self, stream: str, stamp_ns: int, msg: Any, dropped: list[Dropped]
+             ) -> SyncResult:
         if self._watermark_ns is not None and stamp_ns <= self._watermark_ns:
             dropped.append(Dropped(stream, stamp_ns, "late"))
             return self._result(None, {}, dropped)

@@ -95,6 +95,29 @@ def test_late_message_is_dropped_not_emitted_out_of_order():
     assert sync.pending() == {"color": 0, "depth": 0}
 
 
+def test_stamps_that_jump_back_in_time_start_the_pairing_over():
+    # A bag played in a loop, a camera restarted: 100 s back. Before, every later message was
+    # late for ever; now the synchroniser starts over and says how far the stamps jumped.
+    sync = ApproximateTimeSync(("color", "depth"), SyncConfig(slop_s=0.010, jump_back_s=1.0))
+    start = 1_000 * PERIOD
+    groups, _ = feed(sync, [("color", start), ("depth", start), ("color", start + PERIOD)])
+    assert len(groups) == 1 and sync.pending() == {"color": 1, "depth": 0}
+    back = start - 100_000 * MS
+    result = sync.add("color", back, ("color", back))
+    assert result.jumped_back_ns == 100_000 * MS and result.discarded == 1
+    assert "jumped back in time by 100.000 s" in result.describe_jump()
+    assert result.dropped == () and sync.stats.resets == 1
+    later, dropped = feed(sync, [("depth", back), ("color", back + PERIOD),
+                                 ("depth", back + PERIOD)])
+    assert later == [{"color": back, "depth": back},
+                     {"color": back + PERIOD, "depth": back + PERIOD}]
+    assert dropped == []
+    # Within jump_back_s it is a late message as before, not a restart.
+    result = sync.add("depth", back, "again")
+    assert result.jumped_back_ns == 0 and result.dropped == (Dropped("depth", back, "late"),)
+    assert result.describe_jump() == ""
+
+
 def test_dead_stream_keeps_memory_bounded_and_names_the_missing_stream():
     sync = ApproximateTimeSync(("color", "depth", "camera_info"),
                                SyncConfig(slop_s=0.010, queue_size=4))
@@ -236,6 +259,7 @@ def test_brute_force_reference_on_small_cases():
     (lambda: SyncConfig(slop_s=True), r"sync.slop_s must be .*got True"),
     (lambda: SyncConfig(queue_size=0), r"sync.queue_size must be an integer in \[1, 1000\], "
                                        r"got 0"),
+    (lambda: SyncConfig(jump_back_s=0.0), r"sync.jump_back_s must be .*got 0.0"),
     (lambda: ApproximateTimeSync(("color",)), r"two or more distinct streams, got \['color'\]"),
     (lambda: ApproximateTimeSync(("a", "a")), r"distinct streams, got \['a', 'a'\]"),
     (lambda: ApproximateTimeSync(("a", "b")).add("c", 0, None),
