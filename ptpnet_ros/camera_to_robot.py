@@ -18,7 +18,7 @@ from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 
 from ptpnet_core.kinematics import load_calibration
-from ptpnet_ros import qos
+from ptpnet_ros import frame_drops, qos
 from ptpnet_ros.conversions import ConversionError, matrices_to_pose_array, pose_array_to_matrices
 from ptpnet_ros.log_throttle import ThrottledLog
 from ptpnet_ros.params import declare_config
@@ -61,6 +61,7 @@ class CameraToRobotNode(Node):
         self.config: CameraToRobotConfig = declare_config(self, CameraToRobotConfig)
         self.T_base_camera = load_calibration(self.config.calibration_path or None)
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
+        self.drops = frame_drops.FrameDrops(self, self.log)
         self.published = 0
         self.pub = qos.create_publisher(self, PoseArray, "/ptpnet/trajectory_robot",
                                         qos.LATCHED)
@@ -73,26 +74,26 @@ class CameraToRobotNode(Node):
 
     def _on_trajectory(self, msg: PoseArray) -> None:
         if msg.header.frame_id != self.config.camera_frame:
-            self.log.report("frame", f"trajectory dropped: it is in frame "
-                                     f"'{msg.header.frame_id}', expected "
-                                     f"'{self.config.camera_frame}'", level="error")
+            self.drops.report(msg.header.stamp, "frame", f"trajectory dropped: it is in frame "
+                                                         f"'{msg.header.frame_id}', expected "
+                                                         f"'{self.config.camera_frame}'")
             return
         if not msg.poses:
-            self.log.report("empty", "trajectory dropped: it has no poses", level="error")
+            self.drops.report(msg.header.stamp, "empty", "trajectory dropped: it has no poses")
             return
         try:
             T_camera_E = pose_array_to_matrices(msg)
         except ConversionError as exc:
-            self.log.report("pose", f"trajectory dropped: {exc}", level="error")
+            self.drops.report(msg.header.stamp, "pose", f"trajectory dropped: {exc}")
             return
         with np.errstate(over="ignore", invalid="ignore"):
             T_base_E = to_base(self.T_base_camera, T_camera_E)
         if not np.isfinite(T_base_E).all():
             # Finite in the camera frame but beyond float range once moved (1e308 m).
-            self.log.report("pose", "trajectory dropped: its poses overflow when moved into "
-                                    f"'{self.config.base_frame}' (positions up to "
-                                    f"{np.abs(T_camera_E[:, :3, 3]).max():.3g} m)",
-                            level="error")
+            self.drops.report(msg.header.stamp, "pose",
+                              "trajectory dropped: its poses overflow when moved into "
+                              f"'{self.config.base_frame}' (positions up to "
+                              f"{np.abs(T_camera_E[:, :3, 3]).max():.3g} m)")
             return
         self.pub.publish(matrices_to_pose_array(T_base_E, self.config.base_frame,
                                                 msg.header.stamp))

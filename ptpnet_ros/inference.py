@@ -53,8 +53,8 @@ from ptpnet_core.predictor import TrajectoryPredictor
 from ptpnet_core.refine import RefineConfig, penetration_m, rejection
 from ptpnet_core.refine import warm_up as refine_warm_up
 from ptpnet_core.routes import library_beside, refine_with_fallback
+from ptpnet_ros import frame_drops, qos
 from ptpnet_ros import motion_status as ms
-from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     ConversionError,
     camera_info_to_camera,
@@ -190,6 +190,7 @@ class InferenceNode(Node):
         warm = refine_warm_up()
         self.sync = ApproximateTimeSync(STREAMS, self.config.sync)
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
+        self.drops = frame_drops.FrameDrops(self, self.log)
         self.mailbox = Mailbox()
         self.stats = _Stats()
         self._stats_lock = threading.Lock()
@@ -233,6 +234,8 @@ class InferenceNode(Node):
 
     def _on_message(self, stream: str, msg: Image | CameraInfo) -> None:
         result = self.sync.add(stream, stamp_to_ns(msg.header.stamp), msg)
+        if result.jumped_back_ns:
+            self.log.report("jump_back", result.describe_jump())
         for d in result.dropped:
             self.log.report(f"sync_{d.reason}", f"frame skipped: {d.describe()}", level=d.level)
         if result.group is None:
@@ -285,14 +288,15 @@ class InferenceNode(Node):
             except PtpnetError as exc:
                 with self._stats_lock:
                     self.stats.errors += 1
-                self.log.report(type(exc).__name__, f"frame failed: {exc}", level="error")
+                self.drops.report(group["gray"].header.stamp, type(exc).__name__,
+                                  f"frame failed: {exc}")
             except Exception as exc:
                 # The worker must outlive one bad frame (a CUDA error, a publish racing
                 # shutdown): report it and take the next frame.
                 with self._stats_lock:
                     self.stats.errors += 1
-                self.log.report("unexpected", f"frame failed unexpectedly: "
-                                              f"{type(exc).__name__}: {exc}", level="error")
+                self.drops.report(group["gray"].header.stamp, "unexpected",
+                                  f"frame failed unexpectedly: {type(exc).__name__}: {exc}")
 
     def _infer(self, group: dict, received: float) -> None:
         gray_msg, info = group["gray"], group["camera_info"]

@@ -5,7 +5,10 @@ fresh frame → trajectory → execution → result.
    newer than the call, so the pick uses a frame taken after it was asked for. Where the
    inference node rejects the frames since the call instead (``/ptpnet/trajectory_rejected``:
    the refined approach would pass inside the shoe surface the camera sees), the pick fails as
-   ``unsafe_approach`` with its reason, and nothing moves.
+   ``unsafe_approach`` with its reason, and nothing moves; where the chain dropped them
+   (``/ptpnet/frame_dropped``, :mod:`ptpnet_ros.frame_drops`: no shoe in view, images or
+   poses its checks refuse), it fails as ``frame_dropped`` with the last reason. A trajectory
+   of other than ``n_waypoints`` poses is refused.
 2. Publish it on ``/ptpnet/execute_trajectory`` (the only way anything makes the robot move) and
    wait for ``trajectory_streamer`` to accept or refuse it on ``/ptpnet/execution_status``.
 3. Wait until the streamer is done (or aborted), then, with ``expect_judge``, for the
@@ -39,8 +42,8 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from ptpnet_ros import frame_drops, qos
 from ptpnet_ros import motion_status as ms
-from ptpnet_ros import qos
 from ptpnet_ros.conversions import stamp_to_ns
 from ptpnet_ros.params import declare_config
 from ptpnet_ros.spin import run_node
@@ -77,6 +80,15 @@ class CoordinatorConfig:
                        "rejected this many frames newer than the call before any trajectory "
                        "came (each: its refined approach passes inside the visible shoe)",
         "range": (1, 10000)})
+    drops_to_refuse: int = field(default=5, metadata={
+        "description": "the pick fails as frame_dropped, with the last reason, once the "
+                       "perception chain has dropped this many frames newer than the call "
+                       "before any trajectory came (/ptpnet/frame_dropped: no shoe in view, "
+                       "images or poses its checks refuse)",
+        "range": (1, 10000)})
+    n_waypoints: int = field(default=9, metadata={
+        "description": "poses a trajectory must have (the network's N); any other count is "
+                       "refused, not executed", "range": (2, 1000)})
     accept_timeout_s: float = field(default=2.0, metadata={
         "description": "longest wait for trajectory_streamer to accept or refuse, seconds",
         "range": (0.01, 600.0)})
@@ -163,6 +175,7 @@ class PickCoordinator(Node):
         self._statuses = _Inbox()
         self._results = _Inbox()
         self._rejections = _Inbox()
+        self._drops = _Inbox()
         # The service waits (blocking, in its own thread) for messages that other callbacks of
         # this node deliver, and a second call must be answered "busy" while the first waits:
         # so every callback is in one reentrant group and main() spins a multi-threaded
@@ -187,6 +200,9 @@ class PickCoordinator(Node):
         qos.create_subscription(self, DiagnosticStatus, "/ptpnet/trajectory_rejected",
                                 self._inbox_callback(self._rejections, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
+        qos.create_subscription(self, DiagnosticStatus, frame_drops.TOPIC,
+                                self._inbox_callback(self._drops, ms.status_values),
+                                qos.DIAGNOSTICS, callback_group=group)
         self._stop_client = self.create_client(Trigger, "/trajectory_streamer/stop",
                                                callback_group=group)
         self.create_service(Trigger, "/pick_shoe", self._on_pick, callback_group=group)
@@ -202,7 +218,7 @@ class PickCoordinator(Node):
     def destroy_node(self) -> None:
         # Wake a call that is waiting, so that shutdown never waits out its timeouts.
         for inbox in (self._camera_trajectories, self._robot_trajectories, self._statuses,
-                      self._results, self._rejections):
+                      self._results, self._rejections, self._drops):
             inbox.close()
         super().destroy_node()
 
@@ -260,6 +276,10 @@ class PickCoordinator(Node):
             stamp = ms.stamp_key(trajectory.header.stamp)
             report["stamp"] = stamp
             self._stage_latencies(report, stamp_ns, arrival_ns, camera)
+            if len(trajectory.poses) != cfg.n_waypoints:
+                raise _PickError("bad_trajectory", f"not executed: the trajectory on "
+                                 f"/ptpnet/trajectory_robot has {len(trajectory.poses)} poses, "
+                                 f"expected n_waypoints = {cfg.n_waypoints}")
 
             if self.execute_pub.get_subscription_count() == 0:
                 raise _PickError("no_streamer", "nothing subscribes to "
@@ -348,6 +368,12 @@ class PickCoordinator(Node):
                 raise _PickError("unsafe_approach", f"not executed: the inference node "
                                  f"rejected the {len(rejected)} frame(s) since the call; the "
                                  f"last: {rejected[-1][1].get('reason', '')}")
+            dropped = self._drops.matching(newer)
+            if dropped and (len(dropped) >= cfg.drops_to_refuse or remaining <= 0):
+                last = dropped[-1][1]
+                raise _PickError("frame_dropped", f"no trajectory: the perception chain "
+                                 f"dropped the {len(dropped)} frame(s) since the call; the "
+                                 f"last, in {last.get('node', '?')}: {last.get('reason', '')}")
             if remaining <= 0:
                 raise _PickError("no_trajectory", f"no trajectory from /ptpnet/trajectory_robot "
                                                   f"within {cfg.trajectory_timeout_s:g} s: is "

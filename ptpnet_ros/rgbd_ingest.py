@@ -46,8 +46,8 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from ptpnet_core.camera import PinholeCamera
 from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_ros import frame_drops, qos
 from ptpnet_ros import motion_status as ms
-from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     ConversionError,
     camera_info_to_camera,
@@ -187,6 +187,7 @@ class RgbdIngestNode(Node):
         self.config: IngestConfig = declare_config(self, IngestConfig)
         self.sync = ApproximateTimeSync(STREAMS, self.config.sync)
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
+        self.drops = frame_drops.FrameDrops(self, self.log)
         self.frames_out = 0
         self.pub_gray = qos.create_publisher(self, Image, "/ptpnet/rgbd/gray", qos.IMAGE)
         self.pub_depth = qos.create_publisher(self, Image, "/ptpnet/rgbd/depth", qos.IMAGE)
@@ -225,6 +226,9 @@ class RgbdIngestNode(Node):
             self.rejection_sub = qos.create_subscription(
                 self, DiagnosticStatus, "/ptpnet/trajectory_rejected", self._on_rejected,
                 qos.DIAGNOSTICS)
+            # A frame dropped downstream frees its slot now, not at in_flight_timeout_s.
+            self.drop_sub = qos.create_subscription(
+                self, DiagnosticStatus, frame_drops.TOPIC, self._on_rejected, qos.DIAGNOSTICS)
         flow = (f"at most {self.config.max_in_flight} frame(s) in flight" if
                 self.config.max_in_flight else "every frame forwarded")
         self.get_logger().info(
@@ -233,6 +237,8 @@ class RgbdIngestNode(Node):
 
     def _on_message(self, stream: str, msg: Image | CameraInfo) -> None:
         result = self.sync.add(stream, stamp_to_ns(msg.header.stamp), msg)
+        if result.jumped_back_ns:
+            self.log.report("jump_back", result.describe_jump())
         self._log_dropped(result)
         if result.group is not None:
             self._offer(result.group)
@@ -329,7 +335,7 @@ class RgbdIngestNode(Node):
         try:
             frame = ingest_frame(color, depth, info, self.config.depth_scale)
         except FrameError as exc:
-            self.log.report(exc.reason, f"frame dropped: {exc}", level="error")
+            self.drops.report(color.header.stamp, exc.reason, f"frame dropped: {exc}")
             return False
         if frame.non_finite:
             self.log.report("non_finite", f"{frame.non_finite} NaN/inf depth readings set to 0 "

@@ -34,7 +34,7 @@ from ptpnet_core.mask_completion import CompletionConfig
 from ptpnet_core.paths import models_dir
 from ptpnet_core.predictor import MaskPredictor
 from ptpnet_core.segment import ZoomConfig, segment_frame
-from ptpnet_ros import qos
+from ptpnet_ros import frame_drops, qos
 from ptpnet_ros.conversions import (
     ConversionError,
     camera_info_to_camera,
@@ -114,6 +114,7 @@ class SegmentationNode(Node):
                                                        self.config.threshold)
         self.sync = ApproximateTimeSync(STREAMS, self.config.sync)
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
+        self.drops = frame_drops.FrameDrops(self, self.log)
         self.frames_out = 0
         self.empty_masks = 0
         self.pub_mask = qos.create_publisher(self, Image, "/ptpnet/mask", qos.IMAGE)
@@ -137,6 +138,8 @@ class SegmentationNode(Node):
 
     def _on_message(self, stream: str, msg: Image | CameraInfo) -> None:
         result = self.sync.add(stream, stamp_to_ns(msg.header.stamp), msg)
+        if result.jumped_back_ns:
+            self.log.report("jump_back", result.describe_jump())
         for d in result.dropped:
             self.log.report(f"sync_{d.reason}", f"frame skipped: {d.describe()}", level=d.level)
         if result.group is not None:
@@ -144,31 +147,32 @@ class SegmentationNode(Node):
 
     def _segment(self, group: dict) -> None:
         gray_msg, depth_msg, info = group["gray"], group["depth"], group["camera_info"]
+        stamp = gray_msg.header.stamp
         try:
             gray = msg_to_image(gray_msg, ("mono8",))
             depth_m = msg_to_image(depth_msg, ("32FC1",))
         except ImageConversionError as exc:
-            self.log.report("encoding", f"frame skipped: {exc}", level="error")
+            self.drops.report(stamp, "encoding", f"frame skipped: {exc}")
             return
         if gray.shape != depth_m.shape:
-            self.log.report("size", f"frame skipped: gray is {gray.shape} but depth "
-                                    f"{depth_m.shape}", level="error")
+            self.drops.report(stamp, "size", f"frame skipped: gray is {gray.shape} but "
+                                             f"depth {depth_m.shape}")
             return
         try:
             camera = camera_info_to_camera(info, gray.shape)
         except ConversionError as exc:
-            self.log.report("camera_info", f"frame skipped: {exc}", level="error")
+            self.drops.report(stamp, "camera_info", f"frame skipped: {exc}")
             return
         try:
             segmented = segment_frame(self.predictor, gray, depth_m, camera.K,
                                       self.config.zoom, self.config.completion)
         except GeometryError as exc:
-            self.log.report("completion", f"frame skipped: {exc}", level="error")
+            self.drops.report(stamp, "completion", f"frame skipped: {exc}")
             return
         except PtpnetError as exc:
             # The images themselves (negative depth on a remapped input, say): the ingest
             # cleans what a camera sends, but this input is public.
-            self.log.report("frame", f"frame skipped: {exc}", level="error")
+            self.drops.report(stamp, "frame", f"frame skipped: {exc}")
             return
         mask = segmented.mask
         if segmented.zoom.on_objects and segmented.zoom.windows:
@@ -177,13 +181,14 @@ class SegmentationNode(Node):
         if segmented.completion is not None and segmented.completion.replaced:
             self.log.report("completion", f"mask completion: {segmented.completion.reason}",
                             level="info")
-        stamp, frame_id = gray_msg.header.stamp, gray_msg.header.frame_id
+        frame_id = gray_msg.header.frame_id
         self.pub_mask.publish(image_to_msg(mask.astype(np.uint8) * np.uint8(255), "mono8",
                                            copy_stamp(stamp), frame_id))
         if not mask.any():
             self.empty_masks += 1
-            self.log.report("empty_mask", "no shoe in view: empty mask published, masked pair "
-                                          "not", level="info")
+            self.drops.report(stamp, "empty_mask", "no shoe in view: empty mask published, "
+                                                   "masked pair not", level="info",
+                              reason="no shoe in view: the segmentation's mask is empty")
             return
         gray_fg, depth_fg = mask_images(gray, depth_m, mask)
         self.pub_gray.publish(image_to_msg(gray_fg, "mono8", copy_stamp(stamp), frame_id))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -32,8 +33,8 @@ from ptpnet_core.benchmarks.motion import pick_waypoints
 from ptpnet_core.kinematics import RobotModel
 from ptpnet_core.se3 import make_transform, rot_z
 from ptpnet_core.timing import REFERENCE_SAG_M, time_joint_path
+from ptpnet_ros import frame_drops, pick_coordinator, qos
 from ptpnet_ros import motion_status as ms
-from ptpnet_ros import pick_coordinator, qos
 from ptpnet_ros.conversions import matrices_to_pose_array, ns_to_stamp, stamp_to_ns
 from ptpnet_ros.params import as_overrides
 from ptpnet_ros.pick_coordinator import PickCoordinator
@@ -710,6 +711,56 @@ def test_coordinator_executes_only_a_trajectory_newer_than_the_call(graph):
     assert stamp_to_ns(runs[0].header.stamp) > before_ns
     assert np.allclose([[p.position.x, p.position.y, p.position.z] for p in runs[0].poses],
                        W[:, :3, 3])
+
+
+def test_coordinator_fails_with_the_reason_the_chain_dropped_the_frames_for(graph):
+    """A frame the chain drops (here: no shoe in view) says so on /ptpnet/frame_dropped; once
+    ``drops_to_refuse`` frames newer than the call were dropped and no trajectory came, the
+    pick fails with the last reason, long before the trajectory timeout. Older drops do not
+    count."""
+    _, client = coordinator_client(graph, trajectory_timeout_s=30.0, drops_to_refuse=3)
+    probe = graph.probe
+    drop_pub = probe.create_publisher(DiagnosticStatus, frame_drops.TOPIC, qos.DIAGNOSTICS)
+    executed = refusing_streamer(graph)
+    graph.wait_matched(drop_pub)
+
+    def drop(stamp, reason) -> None:
+        drop_pub.publish(ms.make_status("segmentation", ms.WARN, "frame dropped", {
+            "stamp": ms.stamp_key(stamp), "node": "segmentation", "reason": reason}))
+
+    old = ns_to_stamp(probe.get_clock().now().nanoseconds - 10 * 10**9)
+    for _ in range(5):
+        drop(old, "an old frame")
+    started = time.monotonic()
+    camera = probe.create_timer(0.05, lambda: drop(
+        now_stamp(probe), "no shoe in view: the segmentation's mask is empty"))
+    future, done = call(client)
+    assert done.wait(WAIT_S)
+    camera.cancel()
+    answer = future.result()
+    assert answer.success is False
+    assert re.match(r"frame_dropped: no trajectory: the perception chain dropped the \d+ "
+                    r"frame\(s\) since the call; the last, in segmentation: no shoe in view: "
+                    r"the segmentation's mask is empty", answer.message), answer.message
+    assert time.monotonic() - started < 10.0
+    assert executed.items == []
+
+
+def test_coordinator_refuses_a_trajectory_without_n_waypoints_poses(graph):
+    _, client = coordinator_client(graph, trajectory_timeout_s=10.0)
+    probe = graph.probe
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    executed = refusing_streamer(graph)
+    graph.wait_matched(robot_pub)
+    camera = probe.create_timer(0.05, lambda: robot_pub.publish(
+        matrices_to_pose_array(pick_waypoints()[:3], "base_link", now_stamp(probe))))
+    future, done = call(client)
+    assert done.wait(WAIT_S)
+    camera.cancel()
+    assert future.result().message == (
+        "bad_trajectory: not executed: the trajectory on /ptpnet/trajectory_robot has 3 poses, "
+        "expected n_waypoints = 9")
+    assert executed.items == []
 
 
 def test_coordinator_stops_the_arm_when_an_execution_outlasts_its_plan(graph):

@@ -43,8 +43,8 @@ from ptpnet_core.predictor import MaskPredictor, TrajectoryPredictor
 from ptpnet_core.refine import RefineConfig, refine_trajectory
 from ptpnet_core.render import SceneRenderer, random_scene, upright_pose
 from ptpnet_core.se3 import invert, is_rotation, make_transform, sample_uniform_rotations
+from ptpnet_ros import frame_drops, qos
 from ptpnet_ros import motion_status as ms
-from ptpnet_ros import qos
 from ptpnet_ros.conversions import (
     camera_to_camera_info,
     matrices_to_pose_array,
@@ -239,6 +239,7 @@ def test_ingest_drops_bad_frames_with_a_message_and_keeps_serving(rig_of, frame)
     from ptpnet_ros.rgbd_ingest import RgbdIngestNode
 
     rig = rig_of(RgbdIngestNode, {"log_period_s": 0.0})
+    drops = rig.collect(DiagnosticStatus, frame_drops.TOPIC, qos.DIAGNOSTICS)
     probe = IngestProbe(rig)
     node = rig.node
     gray16 = np.zeros((60, 80), np.uint16)
@@ -269,6 +270,12 @@ def test_ingest_drops_bad_frames_with_a_message_and_keeps_serving(rig_of, frame)
         assert node.log.counts[reason] == before + 1, (i, dict(node.log.counts))
         assert text in node.log.last[reason]
     assert node.frames_out == 0 and probe.gray == []
+    # Each drop is said on /ptpnet/frame_dropped too, with the frame's stamp, for a pick.
+    rig.spin_until(lambda: len(drops) == len(bad), "a frame_dropped status per bad frame")
+    for i, ((_, _, text), status) in enumerate(zip(bad, drops, strict=True)):
+        values = ms.status_values(status)
+        assert values["stamp"] == ms.stamp_key(stamp(i)) and values["node"] == "rgbd_ingest"
+        assert text in values["reason"]
 
     # No camera info for frame 6: it is given up on once frame 7 (complete, with NaN and inf
     # depth) pairs, and the log names the missing stream.
@@ -521,6 +528,7 @@ def test_segmentation_all_shoe_and_empty_mask(rig_of, frame, tmp_path):
     rig.close()
 
     rig = rig_of(SegmentationNode, {"model_path": str(unet_checkpoint(tmp_path / "n.pt", -10.0))})
+    drops = rig.collect(DiagnosticStatus, frame_drops.TOPIC, qos.DIAGNOSTICS)
     probe = SegmentationProbe(rig)
     probe.send(frame, 1)
     rig.spin_until(lambda: len(probe.mask) == 1, "the empty mask")
@@ -530,6 +538,10 @@ def test_segmentation_all_shoe_and_empty_mask(rig_of, frame, tmp_path):
     assert rig.node.empty_masks == 1 and rig.node.frames_out == 0
     assert "no shoe in view" in rig.node.log.last["empty_mask"]
     assert probe.gray == [] and probe.depth == [] and probe.info == []
+    rig.spin_until(lambda: drops, "the frame_dropped status")
+    assert ms.status_values(drops[0]) == {
+        "stamp": ms.stamp_key(stamp(1)), "node": "segmentation",
+        "reason": "no shoe in view: the segmentation's mask is empty"}
 
 
 def test_segmentation_completes_the_mask_from_the_depth(rig_of, frame, tmp_path):
@@ -924,6 +936,7 @@ def test_camera_to_robot_applies_the_calibration(rig_of, tmp_path):
     T_base_camera = make_transform(R, [0.1, -0.4, 0.6])
     np.testing.assert_allclose(load_calibration(calibration), T_base_camera, atol=1e-12)
     rig = rig_of(CameraToRobotNode, {"calibration_path": str(calibration), "log_period_s": 0.0})
+    drops = rig.collect(DiagnosticStatus, frame_drops.TOPIC, qos.DIAGNOSTICS)
     node = rig.node
     pub = rig.publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
     out = rig.collect(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
@@ -941,6 +954,10 @@ def test_camera_to_robot_applies_the_calibration(rig_of, tmp_path):
     pub.publish(bad)
     rig.spin_until(lambda: node.log.counts["pose"] == 1, "the NaN trajectory to be dropped")
     assert node.log.last["pose"].startswith("trajectory dropped: pose 4 holds NaN or inf")
+    rig.spin_until(lambda: drops, "the frame_dropped status")
+    dropped = ms.status_values(drops[0])
+    assert dropped["stamp"] == ms.stamp_key(stamp(1)) and dropped["node"] == "camera_to_robot"
+    assert dropped["reason"].startswith("trajectory dropped: pose 4 holds NaN or inf")
     pub.publish(matrices_to_pose_array(T_camera_E, "base_link", stamp(2)))
     rig.spin_until(lambda: node.log.counts["frame"] == 1, "the wrong-frame trajectory")
     assert "in frame 'base_link', expected 'camera_color_optical_frame'" in node.log.last["frame"]
