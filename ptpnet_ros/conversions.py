@@ -9,6 +9,7 @@ pose; ``pose_array_to_matrices`` returns exactly those transforms.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -149,6 +150,12 @@ def matrices_to_pose_array(T: np.ndarray, frame_id: str, stamp: Time) -> PoseArr
 
 # -- camera info ------------------------------------------------------------------------------
 
+#: Fields of view (degrees, along each image axis) a camera_info's K may give: a D435's colour
+#: camera has 69° x 42°; outside these the K belongs to another image size or is no camera's.
+MIN_FOV_DEG = 1.0
+MAX_FOV_DEG = 170.0
+
+
 def camera_info_to_camera(msg: CameraInfo, image_shape: tuple[int, ...] | None = None
                           ) -> PinholeCamera:
     """``PinholeCamera`` of a ``sensor_msgs/CameraInfo``'s size and K.
@@ -157,9 +164,10 @@ def camera_info_to_camera(msg: CameraInfo, image_shape: tuple[int, ...] | None =
     near-zero coefficients); ``distortion_norm`` tells a caller how far that is from true.
 
     :param image_shape: the (rows, columns, …) of the images it comes with, if it must match.
-    :raises ConversionError: on a zero size, a size other than ``image_shape``'s, or a K that
-        is not a pinhole matrix (zero or negative focal length, NaN, non-zero skew or a last
-        row other than [0, 0, 1]).
+    :raises ConversionError: on a zero size, a size other than ``image_shape``'s, a K that is
+        not a pinhole matrix (zero or negative focal length, NaN, non-zero skew or a last row
+        other than [0, 0, 1]), or one no camera has (a field of view outside
+        [``MIN_FOV_DEG``, ``MAX_FOV_DEG``], the principal point far outside the image).
     """
     K = np.asarray(msg.k, dtype=np.float64)
     if K.shape != (9,):
@@ -176,6 +184,19 @@ def camera_info_to_camera(msg: CameraInfo, image_shape: tuple[int, ...] | None =
     if image_shape is not None and (camera.height, camera.width) != tuple(image_shape[:2]):
         raise ConversionError(f"camera_info is {camera.height}x{camera.width} but the images "
                               f"are {image_shape[0]}x{image_shape[1]} (rows x columns)")
+    fov = [math.degrees(2.0 * math.atan(n / (2.0 * f)))
+           for n, f in ((camera.width, K[0, 0]), (camera.height, K[1, 1]))]
+    if not all(MIN_FOV_DEG <= a <= MAX_FOV_DEG for a in fov):
+        # A K from another resolution or in other units: the nodes would crop and
+        # back-project with it (fx = 1e6 once made inference ask for 360 GB).
+        raise ConversionError(f"camera_info K gives a field of view of {fov[0]:.3g}° x "
+                              f"{fov[1]:.3g}° for {camera.width}x{camera.height} pixels (fx "
+                              f"{K[0, 0]:.4g}, fy {K[1, 1]:.4g}); a camera's lies within "
+                              f"[{MIN_FOV_DEG:g}, {MAX_FOV_DEG:g}]°")
+    if not (-camera.width <= K[0, 2] <= 2 * camera.width
+            and -camera.height <= K[1, 2] <= 2 * camera.height):
+        raise ConversionError(f"camera_info K's principal point ({K[0, 2]:.4g}, {K[1, 2]:.4g}) "
+                              f"lies far outside the {camera.width}x{camera.height} image")
     return camera
 
 

@@ -179,6 +179,13 @@ def test_restamp_camera_info_copies_everything_and_leaves_the_input_alone():
     (lambda m: m.k.__setitem__(8, 0.0), r"camera_info K is not a pinhole matrix"),
     (lambda m: m.k.__setitem__(2, float("nan")), r"camera_info K is not a pinhole matrix"),
     (lambda m: setattr(m, "k", [0.0] * 9), r"camera_info K is not a pinhole matrix"),
+    # Positive but no camera's: each once made inference allocate tens of gigabytes.
+    (lambda m: (m.k.__setitem__(0, 1e6), m.k.__setitem__(4, 1e6)),
+     r"camera_info K gives a field of view of 0.00367° x 0.00275° for 64x48 pixels \(fx 1e\+06, "
+     r"fy 1e\+06\); a camera's lies within \[1, 170\]°"),
+    (lambda m: m.k.__setitem__(4, 1e-6), r"field of view of 56.1° x 180°"),
+    (lambda m: m.k.__setitem__(2, 1e5), r"principal point \(1e\+05, 24\) lies far outside the "
+                                        r"64x48 image"),
 ])
 def test_bad_camera_info_is_rejected(edit, pattern):
     msg = camera_to_camera_info(PinholeCamera(64, 48, 60.0, 60.0, 32.0, 24.0), "f", Time())
