@@ -52,7 +52,7 @@ import torch
 import torch.utils.data
 import yaml
 
-from ptpnet_core.errors import ConfigError
+from ptpnet_core.errors import ConfigError, PtpnetError
 from ptpnet_core.evaluate import mask_iou, pose_errors
 from ptpnet_core.losses import TrajectoryLossConfig, segmentation_loss, trajectory_loss
 from ptpnet_core.models.ptpnet import PtPNet, PtPNetConfig, prepare_inputs
@@ -987,6 +987,29 @@ def model_card(config: TrainConfig, summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _from_worker(exc: PtpnetError) -> PtpnetError:
+    """The error a DataLoader worker raised, as it was raised there.
+
+    torch re-raises a worker's exception in the main process as the same class, but with a
+    message of its own: ``Caught ShoeFormatError in DataLoader worker process 0.`` then the
+    worker's whole traceback, whose last part is ``<module>.<Class>: <the message>``. That
+    message is cut back to the worker's; any other error is returned as it is.
+    """
+    text = str(exc)
+    first = text.split("\n", 1)[0]
+    if not (first.startswith("Caught ") and " in DataLoader worker process " in first
+            and "\nOriginal Traceback" in text):
+        return exc
+    cls = type(exc)
+    marker = f"\n{cls.__module__}.{cls.__qualname__}: "
+    at = text.rfind(marker)
+    message = (text[at + len(marker):] if at >= 0 else text.rstrip().splitlines()[-1]).strip()
+    try:
+        return cls(message)
+    except Exception:  # a class that cannot be built from a message alone
+        return exc
+
+
 def train(config: TrainConfig, out_dir: str | Path, resume: bool = False) -> dict:
     """Train the network of ``config`` into ``out_dir`` (see the module docstring).
 
@@ -1029,6 +1052,13 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False) -> dic
                     writer.writerows(rows)
         run.build(resume)
         return run.run()
+    except PtpnetError as exc:
+        # A bad dataset file read in a loader worker: report the worker's one-line message,
+        # not torch's wrapping of it in the worker's traceback.
+        unwrapped = _from_worker(exc)
+        if unwrapped is exc:
+            raise
+        raise unwrapped from None
     finally:
         if dist_info.owns_group:
             torch.distributed.destroy_process_group()

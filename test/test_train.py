@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import socket
 from dataclasses import replace
 
@@ -18,7 +19,7 @@ from ptpnet_core.augment import AugmentConfig
 from ptpnet_core.checkpoint import build_model, load_checkpoint
 from ptpnet_core.cli import main
 from ptpnet_core.dataset import DatasetConfig, RigDataset, make_dataset
-from ptpnet_core.errors import ConfigError
+from ptpnet_core.errors import ConfigError, ShoeFormatError
 from ptpnet_core.models import PtPNetConfig, UNetConfig
 from ptpnet_core.paths import config_dir
 from ptpnet_core.predictor import TrajectoryPredictor
@@ -406,3 +407,22 @@ def test_train_verb(dataset_root, tmp_path, capsys):
     assert main(["train", "unet", "--config", str(path), "--out", str(tmp_path / "x")]) == 2
     assert "train.kind is 'ptpnet' in the config but 'unet' was asked for" in \
         capsys.readouterr().err
+
+
+def test_a_corrupt_image_read_in_a_loader_worker_is_the_workers_one_line_error(
+        dataset_root, tmp_path, capsys):
+    root = tmp_path / "dataset"
+    shutil.copytree(dataset_root, root)
+    bad = sorted((root / "shoes" / "pump_000" / "gray").glob("*.png"))[0]
+    bad.write_bytes(np.random.default_rng(0).bytes(3000))
+    data = {**_config(root, workers=1, max_steps=2).to_dict(), "model": TINY_PTPNET.to_dict()}
+    path = tmp_path / "train.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["train", "ptpnet", "--config", str(path), "--out", str(tmp_path / "run")]) == 2
+    # Not torch's "Caught ShoeFormatError in DataLoader worker process 0." and the worker's
+    # traceback: the worker's own message, on one line.
+    assert capsys.readouterr().err == \
+        f"ptpnet train: error: dataset image {bad} is missing or unreadable\n"
+    with pytest.raises(ShoeFormatError) as raised:
+        train(_config(root, workers=1, max_steps=2), tmp_path / "run2")
+    assert str(raised.value) == f"dataset image {bad} is missing or unreadable"
