@@ -3,9 +3,15 @@ and failures of the files a verb reads and writes are one line on stderr, never 
 
 from __future__ import annotations
 
+import json
+import math
+
+import numpy as np
 import pytest
 
 from ptpnet_core.cli import build_parser, main
+from ptpnet_core.cli.output import print_json
+from ptpnet_core.paths import config_dir
 
 # Each verb with a --seed, with its other required arguments.
 SEEDED = {
@@ -114,3 +120,34 @@ def test_a_png_path_that_cannot_be_written_is_refused_before_any_work(verb, tmp_
     for name in ("sheet.png", "sheet.JPG", "new/sheet.webp"):
         assert build_parser().parse_args([*verb, "--png", str(tmp_path / name)]).png == \
             tmp_path / name
+
+
+def _strict_json(text: str):
+    """``text`` parsed as JSON by a parser that, like strict ones, refuses NaN and Infinity."""
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_print_json_writes_non_finite_floats_as_null_at_any_depth(capsys):
+    print_json({"nan": math.nan, "inf": -math.inf, "fine": 1.5, "n": 3, "ok": True,
+                "nested": [{"a": (math.nan, 2.0)}, [math.inf]],
+                "np_scalar": np.float32("nan"), "np_int": np.int64(4),
+                "array": np.array([[1.0, np.nan], [np.inf, 2.0]])})
+    assert _strict_json(capsys.readouterr().out) == {
+        "nan": None, "inf": None, "fine": 1.5, "n": 3, "ok": True,
+        "nested": [{"a": [None, 2.0]}, [None]], "np_scalar": None, "np_int": 4,
+        "array": [[1.0, None], [None, 2.0]]}
+    with pytest.raises(TypeError, match="cannot write object as JSON"):
+        print_json({"thing": object()})
+
+
+def test_a_failed_plan_prints_strict_json(tmp_path, capsys):
+    planner = (config_dir() / "planner.yaml").read_text()
+    assert "\nmax_iterations: 20000\n" in planner
+    config = tmp_path / "planner.yaml"
+    config.write_text(planner.replace("\nmax_iterations: 20000\n", "\nmax_iterations: 1\n"))
+    assert main(["plan", "--shoe", "sneaker_000", "--config", str(config), "--json"]) == 1
+    plan = _strict_json(capsys.readouterr().out)
+    assert plan["status"] != "success" and plan["placement_clearance_m"] is None
