@@ -36,7 +36,6 @@ class FrameDrops:
         self._name = node.get_name()
         self._log = log
         self._pub = qos.create_publisher(node, DiagnosticStatus, TOPIC, qos.DIAGNOSTICS)
-        self.published = 0
 
     def report(self, stamp: Time, key: str, message: str, level: str = "error",
                reason: str | None = None) -> None:
@@ -46,4 +45,3 @@ class FrameDrops:
         self._pub.publish(ms.make_status(self._name, ms.WARN, "frame dropped", {
             "stamp": ms.stamp_key(stamp), "node": self._name,
             "reason": message if reason is None else reason}))
-        self.published += 1

@@ -109,10 +109,6 @@ class CallbackFailures:
         self._log = ThrottledLog(logger, CALLBACK_FAILURE_LOG_S)
         self._traced: set[str] = set()
 
-    @property
-    def counts(self):
-        return self._log.counts
-
     def report(self, exc: BaseException) -> None:
         kind = type(exc).__name__
         text = f"a callback failed and its input was dropped; still serving: {kind}: {exc}"
