@@ -68,8 +68,12 @@ def shoe_sheet(shoe: Shoe, seed: int = 0, distance_m: float = 0.55) -> np.ndarra
 
 
 def write_shoe_sheet(shoe: Shoe, path: str | Path, seed: int = 0) -> Path:
-    """Write ``shoe_sheet`` to a PNG file (parent folders created) and return its path."""
+    """Write ``shoe_sheet`` to a PNG file (parent folders created) and return its path.
+
+    :raises OSError: naming the path when OpenCV cannot write it (it says so only by its
+        return value)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(shoe_sheet(shoe, seed), cv2.COLOR_RGB2BGR))
+    if not cv2.imwrite(str(path), cv2.cvtColor(shoe_sheet(shoe, seed), cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write the contact sheet to {path}")
     return path

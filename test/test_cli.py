@@ -151,3 +151,19 @@ def test_a_failed_plan_prints_strict_json(tmp_path, capsys):
     assert main(["plan", "--shoe", "sneaker_000", "--config", str(config), "--json"]) == 1
     plan = _strict_json(capsys.readouterr().out)
     assert plan["status"] != "success" and plan["placement_clearance_m"] is None
+
+
+def test_a_contact_sheet_opencv_cannot_write_is_an_error_naming_the_path(tmp_path,
+                                                                          monkeypatch):
+    """``cv2.imwrite`` reports a failure only by returning False; ``ptpnet demo`` writes a
+    sheet per shoe, and one that is not written must not be reported as written."""
+    from ptpnet_core import contact_sheet
+
+    monkeypatch.setattr(contact_sheet, "shoe_sheet",
+                        lambda shoe, seed: np.zeros((8, 8, 3), dtype=np.uint8))
+    taken = tmp_path / "sneaker_000.png"
+    taken.mkdir()  # a folder where the sheet should go
+    with pytest.raises(OSError, match=f"could not write the contact sheet to {taken}"):
+        contact_sheet.write_shoe_sheet(None, taken)
+    written = contact_sheet.write_shoe_sheet(None, tmp_path / "new" / "pump_000.png")
+    assert written.is_file() and written.stat().st_size > 0
