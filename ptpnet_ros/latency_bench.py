@@ -51,6 +51,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ptpnet_core.cli.options import (
+    domain_id,
+    non_negative_int,
+    non_negative_number,
+    positive_int,
+    positive_number,
+)
 from ptpnet_ros.cell import (
     READY,
     CellError,
@@ -75,14 +82,16 @@ EXECUTION_SAMPLE_BOUND_S = 3.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--frames", type=int, default=150,
+    parser.add_argument("--frames", type=positive_int, default=150,
                         help="camera frames to measure over, after the warm-up (default 150)")
-    parser.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scene")
-    parser.add_argument("--executions", type=int, default=100,
+    parser.add_argument("--fps", type=positive_number, default=30.0,
+                        help="camera rate (default 30)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the simulated scene")
+    parser.add_argument("--executions", type=non_negative_int, default=100,
                         help="first-setpoint samples to collect, going on past --frames until "
                              "there are as many (default 100; 0: only during the frames)")
-    parser.add_argument("--stop-after-s", type=float, default=0.1,
+    parser.add_argument("--stop-after-s", type=non_negative_number, default=0.1,
                         help="stop each execution this long after the streamer accepted it "
                              "(default 0.1; 0: let each run to its end)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -91,8 +100,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                         help="override a node parameter (repeatable)")
     parser.add_argument("--log-dir", default="out/bench/latency/logs", help="node logs")
-    parser.add_argument("--startup-timeout", type=float, default=120.0)
-    parser.add_argument("--domain-id", type=int, default=None)
+    parser.add_argument("--startup-timeout", type=positive_number, default=120.0)
+    parser.add_argument("--domain-id", type=domain_id, default=None)
 
 
 def _trend(latencies: list[float]) -> dict:

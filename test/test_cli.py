@@ -167,3 +167,47 @@ def test_a_contact_sheet_opencv_cannot_write_is_an_error_naming_the_path(tmp_pat
         contact_sheet.write_shoe_sheet(None, taken)
     written = contact_sheet.write_shoe_sheet(None, tmp_path / "new" / "pump_000.png")
     assert written.is_file() and written.stat().st_size > 0
+
+
+@pytest.mark.parametrize(("option", "value", "message"), [
+    ("--timeout", "nan", "must be a finite number, got nan"),
+    ("--timeout", "0", "must be a number > 0, got 0"),
+    ("--startup-timeout", "inf", "must be a finite number, got inf"),
+    ("--startup-timeout", "soon", "must be a number, got 'soon'"),
+    ("--picks", "-1", "must be an integer >= 0, got -1"),
+    ("--domain-id", "233", "must be a ROS domain id in [0, 232], got 233"),
+    ("--domain-id", "-1", "must be a ROS domain id in [0, 232], got -1"),
+])
+def test_the_cell_refuses_unbounded_waits_and_impossible_counts_before_starting(
+        option, value, message, capsys):
+    """A NaN deadline never passes: ``--startup-timeout nan`` would wait for a node that never
+    comes up for good. Refused before any node is started."""
+    err = usage_error(["cell", option, value], capsys)
+    assert f"argument {option}: {message}" in err
+    args = build_parser().parse_args(["cell", "--timeout", "2.5", "--picks", "0",
+                                      "--domain-id", "232"])
+    assert (args.timeout, args.picks, args.domain_id) == (2.5, 0, 232)
+
+
+@pytest.mark.parametrize(("option", "value", "message"), [
+    ("--fps", "0", "must be a number > 0, got 0"),
+    ("--fps", "nan", "must be a finite number, got nan"),
+    ("--frames", "0", "must be an integer >= 1, got 0"),
+    ("--executions", "-2", "must be an integer >= 0, got -2"),
+    ("--stop-after-s", "-0.1", "must be a number >= 0, got -0.1"),
+    ("--startup-timeout", "nan", "must be a finite number, got nan"),
+    ("--domain-id", "500", "must be a ROS domain id in [0, 232], got 500"),
+])
+def test_the_latency_bench_refuses_bad_rates_counts_and_waits(option, value, message, capsys):
+    import argparse
+
+    from ptpnet_ros.latency_bench import add_arguments
+
+    parser = argparse.ArgumentParser(prog="latency_bench")
+    add_arguments(parser)
+    with pytest.raises(SystemExit) as stop:
+        parser.parse_args([option, value])
+    assert stop.value.code == 2
+    assert f"argument {option}: {message}" in capsys.readouterr().err
+    args = parser.parse_args(["--stop-after-s", "0", "--executions", "0"])
+    assert (args.stop_after_s, args.executions, args.fps) == (0.0, 0, 30.0)

@@ -12,7 +12,7 @@ import signal
 import subprocess
 import sys
 
-from ptpnet_core.cli.options import non_negative_int
+from ptpnet_core.cli.options import domain_id, non_negative_int, positive_number
 
 #: Every node of the cell, in start order (perception first, the service last).
 CELL_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_to_robot",
@@ -21,13 +21,14 @@ CELL_NODES = ("sim_camera", "rgbd_ingest", "segmentation", "inference", "camera_
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The runner's options (shared by ``ptpnet cell`` and ``python -m ptpnet_ros.cell``)."""
-    parser.add_argument("--picks", type=int, default=10, help="picks to make (default 10)")
+    parser.add_argument("--picks", type=non_negative_int, default=10,
+                        help="picks to make (default 10; 0: only start and stop the graph)")
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="seed of the simulated scenes")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
-    parser.add_argument("--timeout", type=float, default=120.0,
+    parser.add_argument("--timeout", type=positive_number, default=120.0,
                         help="longest wait for one /pick_shoe answer, seconds (default 120)")
-    parser.add_argument("--startup-timeout", type=float, default=120.0,
+    parser.add_argument("--startup-timeout", type=positive_number, default=120.0,
                         help="longest wait for every node to come up, seconds (default 120)")
     parser.add_argument("--log-dir", default="out/cell/logs",
                         help="folder for the node logs, one file per node (default "
@@ -42,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                         help="override a node parameter (repeatable), e.g. "
                              "sim_camera:fps:=10.0")
-    parser.add_argument("--domain-id", type=int, default=None,
+    parser.add_argument("--domain-id", type=domain_id, default=None,
                         help="ROS_DOMAIN_ID of the cell (default: one derived from the "
                              "process id, so that runs going on at once do not meet)")
 

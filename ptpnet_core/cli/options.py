@@ -4,6 +4,7 @@ naming the option) before any work starts, never a traceback from deep inside a 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 #: Extensions ``cv2.imwrite`` writes with the OpenCV wheels the project uses.
@@ -31,6 +32,46 @@ def positive_int(text: str) -> int:
     value = _int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def positive_number(text: str) -> float:
+    """``type=`` for timeouts and rates: a finite number above 0. NaN compares false with
+    everything, so a wait bounded by NaN seconds would never end."""
+    value = _finite(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return value
+
+
+def non_negative_number(text: str) -> float:
+    """``type=`` for a duration that may be 0 (``--stop-after-s``): finite and >= 0."""
+    value = _finite(text)
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
+#: ROS domain ids the rmw accepts (Fast DDS maps 0–232 to UDP ports; higher ones overflow).
+MAX_DOMAIN_ID = 232
+
+
+def domain_id(text: str) -> int:
+    """``type=`` for ``--domain-id``: an integer in [0, :data:`MAX_DOMAIN_ID`]."""
+    value = _int(text)
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(
+            f"must be a ROS domain id in [0, {MAX_DOMAIN_ID}], got {value}")
     return value
 
 
