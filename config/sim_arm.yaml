@@ -7,6 +7,9 @@ sim_arm:
     motion_end_periods: 125       # control periods without a setpoint that end a motion (1 s)
     settle_tolerance_rad: 0.0001  # a motion ends once the joints are this close to the command
     max_settle_s: 2.0             # longest wait for them to settle, s
+    enforce_limits: true          # refuse setpoints beyond the position or velocity limits
+    setpoint_rate_hz: 125.0       # the streamer's setpoint rate, Hz (for the velocity check)
+    velocity_margin: 0.05         # allowance over the velocity limits in that check
     judge: true                   # judge every motion and publish /sim_arm/pick_result
     home: []                      # joint positions to start at and return to; empty: robot.yaml
     robot_config: ""              # robot YAML; empty: config/robot.yaml

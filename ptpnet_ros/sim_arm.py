@@ -30,6 +30,13 @@ tenths of a second, and ending the motion there would judge half a pick and send
 mid-trajectory (it did, at 80 ms, in a loaded test). The executed path (FK of the hook frame E at
 every control period) is then judged, and the arm is put back at home for the next pick.
 NaN or wrong-length setpoints are logged and dropped.
+
+Like a real arm's controller (a UR's protective stop), the arm refuses a setpoint outside the
+robot's position limits, or one that moves a joint farther from the last command than its
+velocity limit allows in one setpoint period (1 / ``setpoint_rate_hz``, the streamer's rate,
+plus ``velocity_margin``): it holds the last command, refuses the rest of the motion's
+setpoints, logs which joint broke which limit, and reports the motion as ``arm_fault``
+(never judged as a pick). ``enforce_limits: false`` turns the check off.
 """
 
 from __future__ import annotations
@@ -53,6 +60,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ptpnet_core.errors import ConfigError, PtpnetError
+from ptpnet_core.timing import LIMIT_TOLERANCE
 from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.conversions import ConversionError, pose_array_to_matrices
@@ -93,6 +101,16 @@ class SimArmConfig:
     max_settle_s: float = field(default=2.0, metadata={
         "description": "longest wait for the joints to settle after the last setpoint, "
                        "seconds", "range": (0.0, 60.0)})
+    enforce_limits: bool = field(default=True, metadata={
+        "description": "refuse setpoints outside the position limits or beyond the velocity "
+                       "limits (a protective stop: the motion is reported as arm_fault)"})
+    setpoint_rate_hz: float = field(default=125.0, metadata={
+        "description": "rate the setpoints are streamed at (trajectory_streamer's "
+                       "control_rate_hz), Hz: the step between two setpoints may move each "
+                       "joint at most its velocity limit over 1 / this", "range": (1.0, 10000.0)})
+    velocity_margin: float = field(default=0.05, metadata={
+        "description": "relative allowance over the velocity limit in that step check",
+        "range": (0.0, 10.0)})
     judge: bool = field(default=True, metadata={
         "description": "judge every motion against /sim/scene and publish "
                        "/sim_arm/pick_result"})
@@ -122,6 +140,8 @@ class Motion:
     :param path_start_index: first setpoint of the hook path proper (after the transfer move).
     :param ended_by: why the motion was deemed over.
     :param plan: (N, 4, 4) the planned waypoints T_base_E, None if they were not heard.
+    :param fault: why the arm refused a setpoint of this motion (a protective stop), "" if
+        it did not.
     """
 
     q: np.ndarray
@@ -130,6 +150,7 @@ class Motion:
     path_start_index: int
     ended_by: str
     plan: np.ndarray | None
+    fault: str = ""
 
 
 #: Step of the planned path's re-sampling for the deviation figure, metres (of any tool point).
@@ -289,6 +310,12 @@ class _Judge:
                   "max_deviation_m": deviation}
         scene = self.scene
         logger = self._node.get_logger()
+        if motion.fault:
+            message = f"protective stop: {motion.fault}"
+            values.update(outcome="arm_fault", success=False,
+                          shoe="" if scene is None else scene["name"])
+            logger.error(f"pick {motion.stamp or '(unknown trajectory)'}: {message}")
+            return ms.make_status(NODE_NAME, ms.ERROR, message, {"message": message, **values})
         if scene is None:
             message = "no scene from /sim/scene to judge against: is sim_camera running?"
             values.update(outcome="no_scene", success=False, shoe="")
@@ -319,6 +346,13 @@ class SimArm(Node):
         self.judge_config = load_judge_config(self.config.judge_config or None)
         robot = RobotModel.from_config(self.config.robot_config or None, hook=self.hook)
         self.joint_names = robot.joint_names
+        limits = robot.limits
+        # The position limits with the timing's own slack (it meets them to rounding), and the
+        # largest step a joint may make between two setpoints.
+        slack = 1e-9 + LIMIT_TOLERANCE * (limits.upper - limits.lower)
+        self._lower, self._upper = limits.lower - slack, limits.upper + slack
+        self._max_step = (limits.velocity / self.config.setpoint_rate_hz
+                          * (1.0 + self.config.velocity_margin) + 1e-9)
         home = np.array(self.config.home if self.config.home else robot.home)
         if home.shape != (len(self.joint_names),):
             raise ConfigError(f"sim_arm home must have {len(self.joint_names)} joint positions, "
@@ -335,6 +369,7 @@ class SimArm(Node):
         self._row_index: list[int] = []
         self._setpoints = 0
         self._last_setpoint = -math.inf
+        self._fault = ""
         self._streamer_sent: int | None = None
         self._plan = {"stamp": "", "path_start_index": 0}
         self._plans: collections.OrderedDict[str, np.ndarray] = collections.OrderedDict()
@@ -357,7 +392,8 @@ class SimArm(Node):
         self.timer = self.create_timer(self._period, self._on_tick)
         self.get_logger().info(
             f"ready: {len(self.joint_names)} joints at home, {self.config.control_rate_hz:g} Hz, "
-            f"lag {self.config.lag_time_constant_s:g} s, judge "
+            f"lag {self.config.lag_time_constant_s:g} s, limits "
+            f"{'enforced' if self.config.enforce_limits else 'not checked'}, judge "
             f"{'on' if self.config.judge else 'off'}")
 
     @property
@@ -380,10 +416,36 @@ class SimArm(Node):
                 f"({', '.join(self.joint_names)}), got {q.tolist()}", throttle_duration_sec=2.0)
             return
         if self._rows is None:
-            self._rows, self._row_index, self._setpoints = [], [], 0
-        self._q_cmd = q
+            self._rows, self._row_index, self._setpoints, self._fault = [], [], 0, ""
+        # Counted even when refused: the motion ends once the streamer's setpoints are in.
         self._setpoints += 1
         self._last_setpoint = time.monotonic()
+        if self._fault:
+            return
+        if self.config.enforce_limits:
+            self._fault = self._limit_fault(q)
+            if self._fault:
+                self.get_logger().error(f"protective stop, holding the arm: {self._fault}")
+                return
+        self._q_cmd = q
+
+    def _limit_fault(self, q: np.ndarray) -> str:
+        """Why the setpoint ``q`` breaks a limit ("" if it does not): the first joint outside
+        its position limits, or moved farther from the last command than its velocity
+        limit allows in one setpoint period."""
+        for j, name in enumerate(self.joint_names):
+            if not self._lower[j] <= q[j] <= self._upper[j]:
+                return (f"setpoint {self._setpoints} puts {name} at {q[j]:.6g} rad, outside "
+                        f"its limits [{self._lower[j]:.6g}, {self._upper[j]:.6g}] rad")
+        step = np.abs(q - self._q_cmd)
+        j = int(np.argmax(step - self._max_step))
+        if step[j] > self._max_step[j]:
+            return (f"setpoint {self._setpoints} moves {self.joint_names[j]} by "
+                    f"{step[j]:.6g} rad from the last command, beyond its velocity limit over "
+                    f"one {1e3 / self.config.setpoint_rate_hz:.3g} ms setpoint period "
+                    f"({self._max_step[j]:.6g} rad with the {self.config.velocity_margin:g} "
+                    f"margin)")
+        return ""
 
     def _on_status(self, msg: DiagnosticStatus) -> None:
         values = ms.status_values(msg)
@@ -435,8 +497,9 @@ class SimArm(Node):
         ended_by = "streamer done" if streamer_done else f"no setpoint for {quiet:.2f} s"
         stamp = self._plan["stamp"]
         motion = Motion(np.array(self._rows), np.array(self._row_index), stamp,
-                        self._plan["path_start_index"], ended_by, self._plans.get(stamp))
-        self._rows, self._streamer_sent = None, None
+                        self._plan["path_start_index"], ended_by, self._plans.get(stamp),
+                        self._fault)
+        self._rows, self._streamer_sent, self._fault = None, None, ""
         self._plan = {"stamp": "", "path_start_index": 0}
         # Back to home for the next pick (a simulated reset: the next trajectory is planned
         # from the joint states, so it starts here).

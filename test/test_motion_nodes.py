@@ -420,7 +420,9 @@ def test_stop_brings_the_arm_to_rest_within_the_limits_and_the_streamer_serves_o
 
 def test_sim_arm_follows_through_its_lag_and_drops_bad_setpoints(graph):
     tau, rate = 0.05, 125.0
-    sim = arm(graph, judge=False, lag_time_constant_s=tau, control_rate_hz=rate)
+    # One step to the target, which the limit check would refuse (see the test below).
+    sim = arm(graph, judge=False, lag_time_constant_s=tau, control_rate_hz=rate,
+              enforce_limits=False)
     states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
                           lambda m: (tuple(m.name), np.array(m.position)))
     pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
@@ -448,10 +450,73 @@ def test_sim_arm_follows_through_its_lag_and_drops_bad_setpoints(graph):
     assert np.allclose(error[1:], decay * error[:-1], atol=1e-12)
 
 
+def test_sim_arm_stops_on_a_setpoint_beyond_the_limits_and_serves_the_next_motion(graph,
+                                                                                     robot):
+    """A setpoint outside the position limits, or a step faster than the velocity limits allow
+    in one setpoint period, is a protective stop: the arm holds its last command, refuses the
+    rest of the motion, and reports it as ``arm_fault`` naming the joint; the next motion runs
+    and is judged as usual."""
+    rate = 125.0
+    limits = robot.limits
+    step = 0.5 * limits.velocity / rate  # half the fastest step: allowed
+    # A home half a step inside wrist_3's upper limit, so that one step leaves it.
+    home = robot.home.copy()
+    home[5] = limits.upper[5] - 0.5 * step[5]
+    sim = arm(graph, judge=True, motion_end_periods=10, setpoint_rate_hz=rate,
+              home=home.tolist())
+    assert np.array_equal(sim.home, home)
+    results = graph.record(DiagnosticStatus, "/sim_arm/pick_result", qos.DIAGNOSTICS,
+                           ms.status_values)
+    states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
+                          lambda m: np.array(m.position))
+    scene_pub = graph.probe.create_publisher(String, "/sim/scene", qos.LATCHED)
+    scene_pub.publish(String(data=json.dumps({
+        "shoe": "pump_000", "T_W_shoe": make_transform(rot_z(0.1), [0.5, 0.0, 0.0]).tolist(),
+        "seed": 0})))
+    pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
+                                       SETPOINT_QOS)
+    graph.wait_matched(pub)
+    states.wait_for(lambda q: True, "a joint state")
+    down = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0]) * step  # away from wrist_3's limit
+
+    def motion(setpoints: list[np.ndarray], what: str) -> tuple[dict, np.ndarray]:
+        """Publish the setpoints (fewer than the queues' depth of 10) and wait for the
+        verdict; returns it with the joint states published meanwhile."""
+        seen_results, seen_states = len(results.items), len(states.items)
+        for q in setpoints:
+            pub.publish(Float64MultiArray(data=q.tolist()))
+        deadline = time.monotonic() + 60.0
+        while len(results.items) <= seen_results:
+            assert time.monotonic() < deadline, f"no {what} within 60 s"
+            threading.Event().wait(0.01)
+        return results.items[seen_results], np.array(states.items[seen_states:])
+
+    # Two allowed steps, then the elbow jumps 0.2 rad in one 8 ms period, then more steps.
+    good = [home + k * down for k in (1, 2)]
+    jump = good[-1] + np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])
+    result, q = motion([*good, jump, jump + down, jump + 2 * down], "the jump's verdict")
+    assert result["outcome"] == "arm_fault" and result["success"] == "false", result
+    assert "elbow_joint" in result["message"] and "velocity limit" in result["message"], result
+    # The arm never went past the last allowed setpoint (and went home once the motion ended).
+    assert np.abs(q - home).max(axis=0)[2] <= 2 * step[2] + 1e-12
+    assert np.allclose(q[-1], home)
+
+    # One allowed step over wrist_3's upper limit.
+    result, q = motion([home + 0.5 * down, home - down], "the out-of-limits verdict")
+    assert result["outcome"] == "arm_fault", result
+    assert "wrist_3_joint" in result["message"] and "outside its limits" in result["message"]
+    assert q[:, 5].max() <= limits.upper[5]
+
+    # The faults were the motions', not the arm's: an allowed motion is judged as a pick.
+    result, _ = motion([home + k * down for k in (1, 2, 3)], "an allowed motion's verdict")
+    assert result["outcome"] not in ("arm_fault", "no_scene"), result
+    assert result["shoe"] == "pump_000"
+
+
 def test_sim_arm_rides_out_a_pause_in_the_setpoints(graph):
     """A loaded machine delays the streamer's setpoints by tenths of a second; the arm must not
     take that for the end of the motion (judging half a pick and jumping home)."""
-    sim = arm(graph, judge=False)
+    sim = arm(graph, judge=False, enforce_limits=False)
     states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
                           lambda m: np.array(m.position))
     pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
@@ -475,7 +540,7 @@ def test_sim_arm_rides_out_a_pause_in_the_setpoints(graph):
 def test_sim_arm_judges_its_first_motion_against_a_scene_that_comes_late(graph):
     """Right after start-up the latched scene can reach the arm after its first motion ended;
     the judgement waits for it instead of reporting that there is no scene."""
-    sim = arm(graph, motion_end_periods=10)
+    sim = arm(graph, motion_end_periods=10, enforce_limits=False)
     results = graph.record(DiagnosticStatus, "/sim_arm/pick_result", qos.DIAGNOSTICS,
                            ms.status_values)
     states = graph.record(JointState, "/joint_states", JOINT_STATE_QOS,
