@@ -63,10 +63,10 @@ class CameraToRobotNode(Node):
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
         self.drops = frame_drops.FrameDrops(self, self.log)
         self.published = 0
-        self.pub = qos.create_publisher(self, PoseArray, "/ptpnet/trajectory_robot",
+        self.pub = qos.create_publisher(self, PoseArray, "ptpnet/trajectory_robot",
                                         qos.LATCHED)
         # Transient local, so a trajectory published before this node started still arrives.
-        self.sub = qos.create_subscription(self, PoseArray, "/ptpnet/trajectory",
+        self.sub = qos.create_subscription(self, PoseArray, "ptpnet/trajectory",
                                            self._on_trajectory, qos.LATCHED)
         t = self.T_base_camera[:3, 3]
         self.get_logger().info(f"T_base_camera translation ({t[0]:.3f}, {t[1]:.3f}, "

@@ -21,7 +21,7 @@ from ptpnet_ros import motion_status as ms
 from ptpnet_ros import qos
 from ptpnet_ros.log_throttle import ThrottledLog
 
-TOPIC = "/ptpnet/frame_dropped"
+TOPIC = "ptpnet/frame_dropped"
 
 
 class FrameDrops:

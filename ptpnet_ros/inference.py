@@ -194,26 +194,26 @@ class InferenceNode(Node):
         self.mailbox = Mailbox()
         self.stats = _Stats()
         self._stats_lock = threading.Lock()
-        self.pub_trajectory = qos.create_publisher(self, PoseArray, "/ptpnet/trajectory",
+        self.pub_trajectory = qos.create_publisher(self, PoseArray, "ptpnet/trajectory",
                                                    qos.LATCHED)
-        self.pub_markers = qos.create_publisher(self, MarkerArray, "/ptpnet/trajectory_markers",
+        self.pub_markers = qos.create_publisher(self, MarkerArray, "ptpnet/trajectory_markers",
                                                 qos.LATCHED)
         self.pub_diagnostics = qos.create_publisher(self, DiagnosticArray, "/diagnostics",
                                                     qos.DIAGNOSTICS)
         self.pub_rejected = qos.create_publisher(self, DiagnosticStatus,
-                                                 "/ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
+                                                 "ptpnet/trajectory_rejected", qos.DIAGNOSTICS)
         # Subscriptions and the diagnostics timer stay in the default mutually exclusive group:
         # they are quick and share the synchroniser. The network runs on its own thread (below),
         # not in an executor callback group, so the no-backlog mailbox works the same under any
         # executor, the single-threaded one included.
         self.subs = [
-            qos.create_subscription(self, Image, "/ptpnet/masked/gray",
+            qos.create_subscription(self, Image, "ptpnet/masked/gray",
                                     lambda m: self._on_message("gray", m), qos.IMAGE),
-            qos.create_subscription(self, Image, "/ptpnet/masked/depth",
+            qos.create_subscription(self, Image, "ptpnet/masked/depth",
                                     lambda m: self._on_message("depth", m), qos.IMAGE),
-            qos.create_subscription(self, CameraInfo, "/ptpnet/masked/camera_info",
+            qos.create_subscription(self, CameraInfo, "ptpnet/masked/camera_info",
                                     lambda m: self._on_message("camera_info", m), qos.IMAGE),
-            qos.create_subscription(self, Image, "/ptpnet/mask",
+            qos.create_subscription(self, Image, "ptpnet/mask",
                                     lambda m: self._on_message("mask", m), qos.IMAGE),
         ]
         self.diagnostics_timer = self.create_timer(self.config.diagnostics_period_s,

@@ -181,32 +181,32 @@ class PickCoordinator(Node):
         # so every callback is in one reentrant group and main() spins a multi-threaded
         # executor. The callbacks share only the inboxes (locked) and the busy lock.
         group = ReentrantCallbackGroup()
-        self.execute_pub = self.create_publisher(PoseArray, "/ptpnet/execute_trajectory",
+        self.execute_pub = self.create_publisher(PoseArray, "ptpnet/execute_trajectory",
                                                  COMMAND_QOS, callback_group=group)
         self.report_pub = qos.create_publisher(self, DiagnosticStatus, "~/report",
                                                qos.DIAGNOSTICS, callback_group=group)
-        qos.create_subscription(self, PoseArray, "/ptpnet/trajectory",
+        qos.create_subscription(self, PoseArray, "ptpnet/trajectory",
                                 self._inbox_callback(self._camera_trajectories), qos.LATCHED,
                                 callback_group=group)
-        qos.create_subscription(self, PoseArray, "/ptpnet/trajectory_robot",
+        qos.create_subscription(self, PoseArray, "ptpnet/trajectory_robot",
                                 self._inbox_callback(self._robot_trajectories), qos.LATCHED,
                                 callback_group=group)
-        qos.create_subscription(self, DiagnosticStatus, "/ptpnet/execution_status",
+        qos.create_subscription(self, DiagnosticStatus, "ptpnet/execution_status",
                                 self._inbox_callback(self._statuses, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
-        qos.create_subscription(self, DiagnosticStatus, "/sim_arm/pick_result",
+        qos.create_subscription(self, DiagnosticStatus, "sim_arm/pick_result",
                                 self._inbox_callback(self._results, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
-        qos.create_subscription(self, DiagnosticStatus, "/ptpnet/trajectory_rejected",
+        qos.create_subscription(self, DiagnosticStatus, "ptpnet/trajectory_rejected",
                                 self._inbox_callback(self._rejections, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
         qos.create_subscription(self, DiagnosticStatus, frame_drops.TOPIC,
                                 self._inbox_callback(self._drops, ms.status_values),
                                 qos.DIAGNOSTICS, callback_group=group)
-        self._stop_client = self.create_client(Trigger, "/trajectory_streamer/stop",
+        self._stop_client = self.create_client(Trigger, "trajectory_streamer/stop",
                                                callback_group=group)
-        self.create_service(Trigger, "/pick_shoe", self._on_pick, callback_group=group)
-        self.get_logger().info("ready: /pick_shoe")
+        service = self.create_service(Trigger, "pick_shoe", self._on_pick, callback_group=group)
+        self.get_logger().info(f"ready: {self.resolve_service_name(service.srv_name)}")
 
     def _inbox_callback(self, inbox: _Inbox, convert: Callable[[Any], Any] | None = None
                         ) -> Callable[[Any], None]:

@@ -189,19 +189,19 @@ class RgbdIngestNode(Node):
         self.log = ThrottledLog(self.get_logger(), self.config.log_period_s)
         self.drops = frame_drops.FrameDrops(self, self.log)
         self.frames_out = 0
-        self.pub_gray = qos.create_publisher(self, Image, "/ptpnet/rgbd/gray", qos.IMAGE)
-        self.pub_depth = qos.create_publisher(self, Image, "/ptpnet/rgbd/depth", qos.IMAGE)
-        self.pub_info = qos.create_publisher(self, CameraInfo, "/ptpnet/rgbd/camera_info",
+        self.pub_gray = qos.create_publisher(self, Image, "ptpnet/rgbd/gray", qos.IMAGE)
+        self.pub_depth = qos.create_publisher(self, Image, "ptpnet/rgbd/depth", qos.IMAGE)
+        self.pub_info = qos.create_publisher(self, CameraInfo, "ptpnet/rgbd/camera_info",
                                              qos.IMAGE)
         # All three subscriptions are in the node's default mutually exclusive callback group,
         # so the synchroniser (not thread-safe) is only ever entered by one callback at a time.
         # Reliable like realsense2_camera, turning best effort if a sensor-data camera appears.
         self.subs = [
-            qos.CameraSubscription(self, Image, "/camera/camera/color/image_raw",
+            qos.CameraSubscription(self, Image, "camera/camera/color/image_raw",
                                    lambda m: self._on_message("color", m)),
-            qos.CameraSubscription(self, Image, "/camera/camera/aligned_depth_to_color/image_raw",
+            qos.CameraSubscription(self, Image, "camera/camera/aligned_depth_to_color/image_raw",
                                    lambda m: self._on_message("depth", m)),
-            qos.CameraSubscription(self, CameraInfo, "/camera/camera/color/camera_info",
+            qos.CameraSubscription(self, CameraInfo, "camera/camera/color/camera_info",
                                    lambda m: self._on_message("camera_info", m)),
         ]
         # Flow control: forwarded frames awaiting a result (stamp ns -> monotonic send time),
@@ -217,14 +217,14 @@ class RgbdIngestNode(Node):
         self.result_subs = []
         if self.config.max_in_flight:
             self.result_subs = [
-                qos.create_subscription(self, PoseArray, "/ptpnet/trajectory",
+                qos.create_subscription(self, PoseArray, "ptpnet/trajectory",
                                         self._on_trajectory, qos.LATCHED),
-                qos.create_subscription(self, Image, "/ptpnet/mask", self._on_mask, qos.IMAGE),
+                qos.create_subscription(self, Image, "ptpnet/mask", self._on_mask, qos.IMAGE),
             ]
             # A result too, but not needed for the gate to act (an inference node that never
             # rejects need not publish it).
             self.rejection_sub = qos.create_subscription(
-                self, DiagnosticStatus, "/ptpnet/trajectory_rejected", self._on_rejected,
+                self, DiagnosticStatus, "ptpnet/trajectory_rejected", self._on_rejected,
                 qos.DIAGNOSTICS)
             # A frame dropped downstream frees its slot now, not at in_flight_timeout_s.
             self.drop_sub = qos.create_subscription(

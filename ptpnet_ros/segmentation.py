@@ -117,20 +117,20 @@ class SegmentationNode(Node):
         self.drops = frame_drops.FrameDrops(self, self.log)
         self.frames_out = 0
         self.empty_masks = 0
-        self.pub_mask = qos.create_publisher(self, Image, "/ptpnet/mask", qos.IMAGE)
-        self.pub_gray = qos.create_publisher(self, Image, "/ptpnet/masked/gray", qos.IMAGE)
-        self.pub_depth = qos.create_publisher(self, Image, "/ptpnet/masked/depth", qos.IMAGE)
-        self.pub_info = qos.create_publisher(self, CameraInfo, "/ptpnet/masked/camera_info",
+        self.pub_mask = qos.create_publisher(self, Image, "ptpnet/mask", qos.IMAGE)
+        self.pub_gray = qos.create_publisher(self, Image, "ptpnet/masked/gray", qos.IMAGE)
+        self.pub_depth = qos.create_publisher(self, Image, "ptpnet/masked/depth", qos.IMAGE)
+        self.pub_info = qos.create_publisher(self, CameraInfo, "ptpnet/masked/camera_info",
                                              qos.IMAGE)
         # One mutually exclusive group (the default) for the three inputs: the synchroniser is
         # entered by one callback at a time, and a frame's UNet pass blocks the next frame's
         # callbacks; the keep-last-5 queues then drop old frames instead of building a backlog.
         self.subs = [
-            qos.create_subscription(self, Image, "/ptpnet/rgbd/gray",
+            qos.create_subscription(self, Image, "ptpnet/rgbd/gray",
                                     lambda m: self._on_message("gray", m), qos.IMAGE),
-            qos.create_subscription(self, Image, "/ptpnet/rgbd/depth",
+            qos.create_subscription(self, Image, "ptpnet/rgbd/depth",
                                     lambda m: self._on_message("depth", m), qos.IMAGE),
-            qos.create_subscription(self, CameraInfo, "/ptpnet/rgbd/camera_info",
+            qos.create_subscription(self, CameraInfo, "ptpnet/rgbd/camera_info",
                                     lambda m: self._on_message("camera_info", m), qos.IMAGE),
         ]
         self.get_logger().info(f"UNet {path} on {self.config.device}, "

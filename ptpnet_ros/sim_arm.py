@@ -373,22 +373,22 @@ class SimArm(Node):
         self._streamer_sent: int | None = None
         self._plan = {"stamp": "", "path_start_index": 0}
         self._plans: collections.OrderedDict[str, np.ndarray] = collections.OrderedDict()
-        self.result_pub = qos.create_publisher(self, DiagnosticStatus, "/sim_arm/pick_result",
+        self.result_pub = qos.create_publisher(self, DiagnosticStatus, "sim_arm/pick_result",
                                                qos.DIAGNOSTICS)
         self.scene_status_pub = qos.create_publisher(self, DiagnosticStatus,
-                                                     "/sim_arm/scene_status", qos.LATCHED)
+                                                     "sim_arm/scene_status", qos.LATCHED)
         self._judge = (_Judge(self, self.config.robot_config or None) if self.config.judge
                        else None)
 
-        self.joint_state_pub = self.create_publisher(JointState, "/joint_states",
+        self.joint_state_pub = self.create_publisher(JointState, "joint_states",
                                                      JOINT_STATE_QOS)
-        self.create_subscription(Float64MultiArray, "/forward_position_controller/commands",
+        self.create_subscription(Float64MultiArray, "forward_position_controller/commands",
                                  self._on_setpoint, SETPOINT_QOS)
-        qos.create_subscription(self, DiagnosticStatus, "/ptpnet/execution_status",
+        qos.create_subscription(self, DiagnosticStatus, "ptpnet/execution_status",
                                 self._on_status, qos.DIAGNOSTICS)
-        qos.create_subscription(self, PoseArray, "/ptpnet/execute_trajectory", self._on_plan,
+        qos.create_subscription(self, PoseArray, "ptpnet/execute_trajectory", self._on_plan,
                                 COMMAND_QOS)
-        qos.create_subscription(self, String, "/sim/scene", self._on_scene, qos.LATCHED)
+        qos.create_subscription(self, String, "sim/scene", self._on_scene, qos.LATCHED)
         self.timer = self.create_timer(self._period, self._on_tick)
         self.get_logger().info(
             f"ready: {len(self.joint_names)} joints at home, {self.config.control_rate_hz:g} Hz, "

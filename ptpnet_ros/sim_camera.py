@@ -169,13 +169,13 @@ class SimCameraNode(Node):
         self.renderer: SceneRenderer | None = None
         self.frames = 0
 
-        self.pub_color = qos.create_publisher(self, Image, "/camera/camera/color/image_raw",
+        self.pub_color = qos.create_publisher(self, Image, "camera/camera/color/image_raw",
                                               qos.IMAGE)
         self.pub_depth = qos.create_publisher(
-            self, Image, "/camera/camera/aligned_depth_to_color/image_raw", qos.IMAGE)
+            self, Image, "camera/camera/aligned_depth_to_color/image_raw", qos.IMAGE)
         self.pub_info = qos.create_publisher(self, CameraInfo,
-                                             "/camera/camera/color/camera_info", qos.IMAGE)
-        self.pub_scene = qos.create_publisher(self, String, "/sim/scene", qos.LATCHED)
+                                             "camera/camera/color/camera_info", qos.IMAGE)
+        self.pub_scene = qos.create_publisher(self, String, "sim/scene", qos.LATCHED)
         self.new_scene()
         # Timer and reset service share the default mutually exclusive group: a frame is never
         # rendered from a scene that is half replaced.

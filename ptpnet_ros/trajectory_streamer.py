@@ -159,14 +159,14 @@ class TrajectoryStreamer(Node):
         self._stream_start = 0.0
 
         self.setpoint_pub = self.create_publisher(
-            Float64MultiArray, "/forward_position_controller/commands", SETPOINT_QOS)
+            Float64MultiArray, "forward_position_controller/commands", SETPOINT_QOS)
         self.trajectory_pub = qos.create_publisher(self, JointTrajectory,
-                                                   "/ptpnet/joint_trajectory", qos.LATCHED)
+                                                   "ptpnet/joint_trajectory", qos.LATCHED)
         self.status_pub = qos.create_publisher(self, DiagnosticStatus,
-                                               "/ptpnet/execution_status", qos.DIAGNOSTICS)
-        qos.create_subscription(self, JointState, "/joint_states", self._on_joint_state,
+                                               "ptpnet/execution_status", qos.DIAGNOSTICS)
+        qos.create_subscription(self, JointState, "joint_states", self._on_joint_state,
                                 JOINT_STATE_QOS)
-        qos.create_subscription(self, PoseArray, "/ptpnet/execute_trajectory",
+        qos.create_subscription(self, PoseArray, "ptpnet/execute_trajectory",
                                 self._on_trajectory, COMMAND_QOS)
         self.create_service(Trigger, "~/stop", self._on_stop)
         # The stream timer exists from the start but runs only while a trajectory executes.
