@@ -1,8 +1,9 @@
 # The shipped compact PtPNet's second training run on a 2-core CPU (`ptpnet train ptpnet --config
 # config/train_ptpnet_wide_cpu.yaml --out runs/ptpnet_wide`): config/train_ptpnet_cpu.yaml with
 # these changes:
-# - init_from the first run's weights (models/ptpnet_compact as shipped on 2026-12-17, commit
-#   39e0d30), so the 75 minutes refine a trained net instead of starting over;
+# - init_from the first run's weights (runs/ptpnet/model.pt, shipped as models/ptpnet_compact
+#   on 2026-12-17, commit 39e0d30), so the 75 minutes refine a trained net instead of starting
+#   over;
 # - data/ptpnet_wide (config/dataset_wide.yaml): 150 training shoes of 72 views instead of 34
 #   of 216, four times the expert trajectories in the same number of images;
 # - augment_segnoise.yaml: the paper's re-capture plus the segmentation-noise augmentation;
@@ -17,7 +18,7 @@ val_splits: [held_out_instances, held_out_family]
 subset_fraction: 1.0
 # The paper's camera re-capture augmentation of every training view, drawn afresh each epoch.
 augment: augment_segnoise.yaml
-init_from: models/ptpnet_compact
+init_from: runs/ptpnet
 
 # The network. `preset: compact_crop` is the compact DenseNet (256 features a stream, hidden
 # layers 256, 256) on a 96x96 crop of 0.36 m around the shoe, ~5 ms a frame on 2 CPU cores;

@@ -8,8 +8,10 @@ kind: unet
 
 # The paper trained its UNet on roughly 15 % of the trajectory dataset: the same rig views
 # (gray + depth in, the shoe mask as target, random distractors already in the renders), a
-# seeded random subset fixed for the run.
-dataset: data/ptpnet
+# seeded random subset fixed for the run. The shipped run read data/ptpnet, the renders of
+# data/ptpnet_v2 (`ptpnet dataset make --out data/ptpnet_v2`) with the expert-less shoes kept,
+# which the mask does not need an expert for.
+dataset: data/ptpnet_v2
 train_split: train
 val_splits: [held_out_instances, held_out_family]
 subset_fraction: 0.15

@@ -2,7 +2,8 @@
 # config/train_unet_finetune_cpu.yaml --out runs/unet_ft`): config/train_unet_cpu.yaml's network
 # and loss, started from the weights of its run (`init_from`) instead of from scratch, because
 # that run ended with its validation IoU still rising. Changes against that file:
-# - init_from: the shipped weights (models/unet, i.e. the first run's best step);
+# - init_from: the first run's best step (runs/unet/model.pt; it was shipped as models/unet
+#   at the time, so that is where this run started from);
 # - the current dataset (data/ptpnet_v2: same renders, expert-less shoes left out) and half of
 #   its training views instead of 15 %, so that the longer training does not just memorise;
 # - augment_unet.yaml: shoes may be cut by the image border, as in the cell;
@@ -12,7 +13,7 @@ dataset: data/ptpnet_v2
 train_split: train
 val_splits: [held_out_instances, held_out_family]
 subset_fraction: 0.5
-init_from: models/unet
+init_from: runs/unet
 augment: augment_unet.yaml
 model:
   input_size: [120, 160]

@@ -1,7 +1,8 @@
 # The shipped UNet's third run on the 2-core CPU (`ptpnet train unet --config
 # config/train_unet_wide_cpu.yaml --out runs/unet_wide`): config/train_unet_finetune_cpu.yaml
 # with these changes:
-# - init_from the shipped weights (models/unet: that fine-tune's best step);
+# - init_from that fine-tune's best step (runs/unet_ft/model.pt, shipped as models/unet at
+#   the time);
 # - data/ptpnet_wide (config/dataset_wide.yaml): 150 generated training shoes at 72 views
 #   instead of 34 at 216, the same held-out shoes; half of its training views;
 # - lr 2e-4, halved after 700 steps; 35 minutes.
@@ -10,7 +11,7 @@ dataset: data/ptpnet_wide
 train_split: train
 val_splits: [held_out_instances, held_out_family]
 subset_fraction: 0.5
-init_from: models/unet
+init_from: runs/unet_ft
 augment: augment_unet.yaml
 model:
   input_size: [120, 160]
