@@ -264,6 +264,11 @@ class RgbdIngestNode(Node):
             return
         self._expire()
         if len(self.in_flight) < self.config.max_in_flight:
+            if self.waiting is not None:
+                # An older frame still waits (its slot freed by a timeout, not by a result):
+                # this one replaces it, or it would go out after it, out of order.
+                self.frames_replaced += 1
+                self.waiting = None
             self._forward(group)
             return
         if self.waiting is not None:

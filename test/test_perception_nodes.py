@@ -437,6 +437,27 @@ def test_ingest_frees_a_frame_whose_result_never_comes(rig_of, frame):
     assert rig.node.frames_timed_out == 1 and "no_result" in rig.node.log.counts
 
 
+def test_ingest_never_sends_a_waiting_frame_after_a_newer_one(rig_of, frame):
+    """A slot freed by the timeout goes to the newest frame; the older one that waited for it
+    is replaced, never sent after the newer one (out of order), even with max_wait_s 1 s."""
+    from ptpnet_ros.rgbd_ingest import RgbdIngestNode
+
+    rig = rig_of(RgbdIngestNode, {"in_flight_timeout_s": 0.3, "max_wait_s": 1.0})
+    downstream = DownstreamProbe(rig)
+    probe = IngestProbe(rig)
+    probe.send(camera_msgs(frame, 0))
+    probe.wait_outputs(1)
+    probe.send(camera_msgs(frame, 1))  # waits: frame 0 is in flight
+    downstream.idle(0.4)  # frame 0's slot times out
+    probe.send(camera_msgs(frame, 2))
+    probe.wait_outputs(2)
+    downstream.trajectory_for(2)
+    downstream.idle()
+    assert stamps_of(probe.gray) == [stamp_to_ns(stamp(k)) for k in (0, 2)]
+    assert rig.node.waiting is None and rig.node.frames_replaced == 1
+    assert rig.node.frames_timed_out == 1
+
+
 def test_ingest_forwards_every_frame_without_flow_control(rig_of, frame):
     from ptpnet_ros.rgbd_ingest import RgbdIngestNode
 
