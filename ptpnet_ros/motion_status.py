@@ -8,10 +8,11 @@ programs). Every status names the trajectory it is about by ``stamp``: the image
 camera frame the trajectory came from, written ``<sec>.<nanosec, 9 digits>`` (exact, so it
 compares equal to the stamp it was made from).
 
-Streamer states (key ``state``): ``accepted`` (planned; streaming starts), ``refused`` (nothing
-moves; ``reason`` says why), ``done`` (every setpoint sent) and ``aborted`` (streaming stopped
-early; ``reason``: stale joint states at ERROR level, or "stopped on request …" at WARN after
-``~/stop``, whose setpoints brought the arm to rest and count in ``sent``).
+Streamer states (key ``state``): ``accepted`` (planned; streaming starts), ``planned`` (a
+plan-only request, ``/plan_shoe``: planned and published for inspection, nothing streamed),
+``refused`` (nothing moves; ``reason`` says why), ``done`` (every setpoint sent) and ``aborted``
+(streaming stopped early; ``reason``: stale joint states at ERROR level, or "stopped on request
+…" at WARN after ``~/stop``, whose setpoints brought the arm to rest and count in ``sent``).
 """
 
 from __future__ import annotations
@@ -24,12 +25,13 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from ptpnet_ros.conversions import NS_PER_S
 
 ACCEPTED = "accepted"
+PLANNED = "planned"
 REFUSED = "refused"
 DONE = "done"
 ABORTED = "aborted"
-STATES = (ACCEPTED, REFUSED, DONE, ABORTED)
+STATES = (ACCEPTED, PLANNED, REFUSED, DONE, ABORTED)
 #: States after which the streamer is idle again.
-FINAL_STATES = (REFUSED, DONE, ABORTED)
+FINAL_STATES = (PLANNED, REFUSED, DONE, ABORTED)
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN

@@ -18,11 +18,17 @@ fresh frame → trajectory → execution → result.
    figures as key-values on ``/pick_coordinator/report`` (``diagnostic_msgs/DiagnosticStatus``,
    see :mod:`ptpnet_ros.motion_status`) for programs such as the cell runner.
 
-A second call while one runs is refused at once. Every wait is bounded by a parameter, and a
-missing node gives a failure that says which one, never a hang. An execution that outlasts its
-plan by ``execution_margin_s`` fails the pick, and the coordinator first asks the streamer to
-bring the arm to rest (``/trajectory_streamer/stop``, waiting at most ``STOP_WAIT_S``): a pick
-that has given up never leaves the arm moving.
+``/plan_shoe`` (``std_srvs/Trigger``) does steps 1 and 2 with ``/ptpnet/plan_trajectory``
+instead: the streamer plans the motion (IK, timing, the path bound) and publishes it on
+``/ptpnet/planned_joint_trajectory`` to be looked at, and the answer gives its duration and
+planning figures; nothing moves. What MoveIt's plan-then-execute gives an integrator who wants
+to see a motion before letting the arm make it.
+
+A second call while one runs, of either service, is refused at once. Every wait is bounded
+by a parameter, and a missing node gives a failure that says which one, never a hang. An
+execution that outlasts its plan by ``execution_margin_s`` fails the pick, and the coordinator
+first asks the streamer to bring the arm to rest (``/trajectory_streamer/stop``, waiting at
+most ``STOP_WAIT_S``): a pick that has given up never leaves the arm moving.
 """
 
 from __future__ import annotations
@@ -183,6 +189,8 @@ class PickCoordinator(Node):
         group = ReentrantCallbackGroup()
         self.execute_pub = self.create_publisher(PoseArray, "ptpnet/execute_trajectory",
                                                  COMMAND_QOS, callback_group=group)
+        self.plan_pub = self.create_publisher(PoseArray, "ptpnet/plan_trajectory",
+                                              COMMAND_QOS, callback_group=group)
         self.report_pub = qos.create_publisher(self, DiagnosticStatus, "~/report",
                                                qos.DIAGNOSTICS, callback_group=group)
         qos.create_subscription(self, PoseArray, "ptpnet/trajectory",
@@ -206,7 +214,9 @@ class PickCoordinator(Node):
         self._stop_client = self.create_client(Trigger, "trajectory_streamer/stop",
                                                callback_group=group)
         service = self.create_service(Trigger, "pick_shoe", self._on_pick, callback_group=group)
-        self.get_logger().info(f"ready: {self.resolve_service_name(service.srv_name)}")
+        plan = self.create_service(Trigger, "plan_shoe", self._on_plan, callback_group=group)
+        self.get_logger().info(f"ready: {self.resolve_service_name(service.srv_name)}, "
+                               f"{self.resolve_service_name(plan.srv_name)}")
 
     def _inbox_callback(self, inbox: _Inbox, convert: Callable[[Any], Any] | None = None
                         ) -> Callable[[Any], None]:
@@ -226,25 +236,35 @@ class PickCoordinator(Node):
 
     def _on_pick(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
+        return self._serve(response, execute=True)
+
+    def _on_plan(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        return self._serve(response, execute=False)
+
+    def _serve(self, response: Trigger.Response, execute: bool) -> Trigger.Response:
+        service = "/pick_shoe" if execute else "/plan_shoe"
         if not self._busy.acquire(blocking=False):
             response.success = False
-            response.message = "busy: a pick is already running; call again when it has answered"
-            self.get_logger().warning("refused /pick_shoe: a pick is already running")
+            response.message = ("busy: a pick or plan is already running; call again when it "
+                                "has answered")
+            self.get_logger().warning(f"refused {service}: a pick or plan is already running")
             return response
         try:
             self._calls += 1
-            report = self._pick()
+            report = self._pick(execute)
         except _ShutdownError:
             report = {"success": False, "outcome": "shutdown",
                       "message": "pick_coordinator is shutting down"}
         finally:
             self._busy.release()
         report["call"] = self._calls
+        report["service"] = service
         response.success = bool(report["success"])
         response.message = self._answer_text(report)
         level = ms.OK if response.success else ms.WARN
         self.report_pub.publish(ms.make_status(NODE_NAME, level, response.message, report))
-        self._log_answer(response.success, response.message)
+        self._log_answer(response.success, f"{service}: {response.message}")
         return response
 
     def _log_answer(self, success: bool, message: str) -> None:
@@ -252,9 +272,9 @@ class PickCoordinator(Node):
         # ValueError when one line logs at two (this took the node down at the first failed
         # pick after a successful one).
         if success:
-            self.get_logger().info(f"/pick_shoe: {message}")
+            self.get_logger().info(message)
         else:
-            self.get_logger().warning(f"/pick_shoe: {message}")
+            self.get_logger().warning(message)
 
     @staticmethod
     def _answer_text(report: dict) -> str:
@@ -263,9 +283,9 @@ class PickCoordinator(Node):
         text = f"{report['outcome']}: {report['message']}"
         return f"{text} ({', '.join(stages)})" if stages else text
 
-    def _pick(self) -> dict:
-        """One pick; returns the report (``success``, ``outcome``, ``message``, stamp, the
-        stage latencies ``<stage>_ms`` and deviations)."""
+    def _pick(self, execute: bool = True) -> dict:
+        """One pick, or with ``execute`` false one plan; returns the report (``success``,
+        ``outcome``, ``message``, stamp, the stage latencies ``<stage>_ms`` and deviations)."""
         cfg = self.config
         call_ns = self.get_clock().now().nanoseconds
         report: dict[str, Any] = {"stamp": ""}
@@ -281,16 +301,18 @@ class PickCoordinator(Node):
                                  f"/ptpnet/trajectory_robot has {len(trajectory.poses)} poses, "
                                  f"expected n_waypoints = {cfg.n_waypoints}")
 
-            if self.execute_pub.get_subscription_count() == 0:
-                raise _PickError("no_streamer", "nothing subscribes to "
-                                  "/ptpnet/execute_trajectory: is trajectory_streamer running?")
-            self.execute_pub.publish(trajectory)
+            publisher = self.execute_pub if execute else self.plan_pub
+            if publisher.get_subscription_count() == 0:
+                raise _PickError("no_streamer", f"nothing subscribes to {publisher.topic_name}: "
+                                                f"is trajectory_streamer running?")
+            publisher.publish(trajectory)
 
             def status_of(*states: str) -> Callable[[dict], bool]:
                 return lambda v: v.get("stamp") == stamp and v.get("state") in states
 
+            answered = ms.ACCEPTED if execute else ms.PLANNED
             _, status = self._wait(
-                self._statuses, status_of(ms.ACCEPTED, ms.REFUSED), cfg.accept_timeout_s,
+                self._statuses, status_of(answered, ms.REFUSED), cfg.accept_timeout_s,
                 "no_answer", f"trajectory_streamer did not accept or refuse the trajectory "
                              f"within {cfg.accept_timeout_s:g} s: is it running?")
             # A refusal after planning carries the planning time too (NaN-free sum of both).
@@ -302,6 +324,15 @@ class PickCoordinator(Node):
                                             f"{status.get('reason', '')}")
             report["planned_deviation_m"] = ms.float_value(status, "max_deviation_m")
             duration = ms.float_value(status, "duration_s")
+            if not execute:
+                report.update(success=True, outcome="planned", duration_s=duration,
+                              max_deviation_m=report["planned_deviation_m"],
+                              message=f"a {duration:.2f} s motion "
+                                      f"({status.get('setpoints', '?')} setpoints), within "
+                                      f"{report['planned_deviation_m'] * 1e3:.2f} mm of the "
+                                      f"planned hook path; on "
+                                      f"/ptpnet/planned_joint_trajectory; nothing moved")
+                return report
             limit = (duration if math.isfinite(duration) else 0.0) + cfg.execution_margin_s
             try:
                 done_ns, final = self._wait(

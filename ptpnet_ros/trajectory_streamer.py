@@ -5,14 +5,17 @@ Topics (all remappable):
 
 * in ``/ptpnet/execute_trajectory`` (``geometry_msgs/PoseArray``, poses of the hook frame E in
   ``base_link``; only ``pick_coordinator`` publishes there, so the robot moves only when
-  ``/pick_shoe`` asked for it) and ``/joint_states`` (``sensor_msgs/JointState``, matched by
+  ``/pick_shoe`` asked for it), ``/ptpnet/plan_trajectory`` (the same, planned but never
+  streamed: ``/plan_shoe``) and ``/joint_states`` (``sensor_msgs/JointState``, matched by
   joint name).
 * out ``/forward_position_controller/commands`` (``std_msgs/Float64MultiArray``, one joint
   vector in radians per control period: ros2_control's forward_position_controller convention);
   ``/ptpnet/joint_trajectory`` (``trajectory_msgs/JointTrajectory``, the whole timed motion
   once per execution in the form a JointTrajectoryController accepts: ``header.stamp`` zero =
   start now, points with ``time_from_start``, positions, velocities and accelerations; latched);
-  ``/ptpnet/execution_status`` (``diagnostic_msgs/DiagnosticStatus``, see
+  ``/ptpnet/planned_joint_trajectory`` (the same form, for a plan-only request: to inspect in
+  RViz or a plotter, deliberately not the topic a JointTrajectoryController listens on;
+  latched); ``/ptpnet/execution_status`` (``diagnostic_msgs/DiagnosticStatus``, see
   :mod:`ptpnet_ros.motion_status`).
 
 Policy:
@@ -162,12 +165,16 @@ class TrajectoryStreamer(Node):
             Float64MultiArray, "forward_position_controller/commands", SETPOINT_QOS)
         self.trajectory_pub = qos.create_publisher(self, JointTrajectory,
                                                    "ptpnet/joint_trajectory", qos.LATCHED)
+        self.planned_pub = qos.create_publisher(self, JointTrajectory,
+                                                "ptpnet/planned_joint_trajectory", qos.LATCHED)
         self.status_pub = qos.create_publisher(self, DiagnosticStatus,
                                                "ptpnet/execution_status", qos.DIAGNOSTICS)
         qos.create_subscription(self, JointState, "joint_states", self._on_joint_state,
                                 JOINT_STATE_QOS)
         qos.create_subscription(self, PoseArray, "ptpnet/execute_trajectory",
                                 self._on_trajectory, COMMAND_QOS)
+        qos.create_subscription(self, PoseArray, "ptpnet/plan_trajectory",
+                                lambda msg: self._on_trajectory(msg, execute=False), COMMAND_QOS)
         self.create_service(Trigger, "~/stop", self._on_stop)
         # The stream timer exists from the start but runs only while a trajectory executes.
         self.timer = self.create_timer(1.0 / self.config.control_rate_hz, self._on_tick)
@@ -203,7 +210,9 @@ class TrajectoryStreamer(Node):
     def _joint_state_age(self) -> float:
         return time.monotonic() - self._q_time
 
-    def _on_trajectory(self, msg: PoseArray) -> None:
+    def _on_trajectory(self, msg: PoseArray, execute: bool = True) -> None:
+        """A trajectory to execute, or with ``execute`` false only to plan (a plan made while
+        the arm moves would start from a state it is moving through: refused as busy too)."""
         stamp = ms.stamp_key(msg.header.stamp)
         if self.executing:
             self._refuse(stamp, f"busy: still executing the trajectory stamped "
@@ -227,11 +236,12 @@ class TrajectoryStreamer(Node):
         if len(waypoints) < 2:
             self._refuse(stamp, f"a trajectory needs at least 2 poses, got {len(waypoints)}")
             return
-        self._plan_and_start(waypoints, stamp, msg.header.stamp)
+        self._plan_and_start(waypoints, stamp, msg.header.stamp, execute)
 
     # -- planning and streaming ------------------------------------------------------------
 
-    def _plan_and_start(self, waypoints: np.ndarray, stamp: str, image_stamp: Time) -> None:
+    def _plan_and_start(self, waypoints: np.ndarray, stamp: str, image_stamp: Time,
+                        execute: bool = True) -> None:
         from ptpnet_core.timing import time_joint_path
 
         t0 = time.perf_counter()
@@ -250,6 +260,9 @@ class TrajectoryStreamer(Node):
                          timing_ms=(time.perf_counter() - t1) * 1e3)
             return
         t2 = time.perf_counter()
+        if not execute:
+            self._publish_plan(trajectory, stamp, (t1 - t0) * 1e3, (t2 - t1) * 1e3)
+            return
         self._active = {
             "stamp": stamp, "stamp_ns": stamp_to_ns(image_stamp), "trajectory": trajectory,
             "ik_ms": (t1 - t0) * 1e3, "timing_ms": (t2 - t1) * 1e3,
@@ -272,8 +285,19 @@ class TrajectoryStreamer(Node):
         # own deafness and aborted fresh picks as "stale".
         self.timer.reset()
 
-    def _figures(self) -> dict:
-        active = self._active
+    def _publish_plan(self, trajectory, stamp: str, ik_ms: float, timing_ms: float) -> None:
+        """A plan-only request's result: the timed motion on ``planned_joint_trajectory`` and
+        a ``planned`` status with the figures an execution would report; nothing streams."""
+        self.planned_pub.publish(joint_trajectory_msg(trajectory, self.robot.joint_names))
+        text = (f"planned the trajectory stamped {stamp}: {trajectory.duration_s:.2f} s, "
+                f"{len(trajectory.times)} setpoints, not executed")
+        self._publish(ms.OK, text, state=ms.PLANNED,
+                      **self._figures({"stamp": stamp, "trajectory": trajectory,
+                                       "ik_ms": ik_ms, "timing_ms": timing_ms}))
+        self.get_logger().info(f"{text} (IK {ik_ms:.1f} ms, timing {timing_ms:.1f} ms)")
+
+    def _figures(self, active: dict | None = None) -> dict:
+        active = self._active if active is None else active
         trajectory = active["trajectory"]
         return {
             "stamp": active["stamp"], "ik_ms": active["ik_ms"], "timing_ms": active["timing_ms"],

@@ -293,6 +293,46 @@ def test_streamer_streams_every_setpoint_once_with_a_jtc_trajectory(graph, robot
         assert float(accepted[key]) > 0
 
 
+def test_streamer_plans_without_moving_on_a_plan_request(graph, robot):
+    """``/ptpnet/plan_trajectory``: the same IK and timing as an execution, published on
+    ``/ptpnet/planned_joint_trajectory`` (not where a JointTrajectoryController listens) with
+    a ``planned`` status; no setpoint goes out and the arm stays where it is. An unreachable
+    one is refused with the reason, as for an execution."""
+    node = streamer(graph, joint_state_timeout_s=IN_PROCESS_STATE_TIMEOUT_S)
+    sim = arm(graph, judge=False)
+    status = statuses(graph)
+    setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
+                             SETPOINT_QOS, lambda m: np.array(m.data))
+    planned = graph.record(JointTrajectory, "/ptpnet/planned_joint_trajectory", qos.LATCHED)
+    for_jtc = graph.record(JointTrajectory, "/ptpnet/joint_trajectory", qos.LATCHED)
+    pub = graph.probe.create_publisher(PoseArray, "/ptpnet/plan_trajectory", COMMAND_QOS)
+    graph.wait_matched(pub)
+    wait_joint_states(graph, node)
+    W = pick_waypoints()
+    stamp = now_stamp(graph.probe)
+    pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+    answer = state_of(status, stamp, ms.PLANNED, ms.REFUSED, ms.ACCEPTED)
+    assert answer["state"] == ms.PLANNED, answer
+    plan = planned.wait_for(lambda m: True, "the planned joint trajectory")
+    reference = time_joint_path(robot.solve_trajectory_ik(W, sim.home), robot.limits)
+    positions = np.array([p.positions for p in plan.points])
+    assert np.allclose(positions, reference.positions, atol=1e-9)
+    assert int(answer["setpoints"]) == len(reference.times)
+    assert float(answer["duration_s"]) == pytest.approx(reference.duration_s, rel=1e-5)
+    assert float(answer["ik_ms"]) > 0 and float(answer["timing_ms"]) > 0
+    threading.Event().wait(0.3)
+    assert setpoints.items == [] and for_jtc.items == [] and not node.executing
+
+    # Out of reach: refused with the IK's reason, nothing published.
+    far = W.copy()
+    far[:, 0, 3] += 2.0
+    stamp2 = ns_to_stamp(stamp_to_ns(stamp) + 1)
+    pub.publish(matrices_to_pose_array(far, "base_link", stamp2))
+    refused = state_of(status, stamp2, ms.PLANNED, ms.REFUSED)
+    assert refused["state"] == ms.REFUSED and refused["reason"].startswith("IK failed"), refused
+    assert len(planned.items) == 1 and setpoints.items == []
+
+
 def test_a_slow_plan_is_not_mistaken_for_stale_joint_states(graph):
     # IK + timing block the streamer's executor (half a second on a loaded 2-core machine):
     # no /joint_states can be heard meanwhile, though the arm keeps publishing. The stream
@@ -1013,6 +1053,48 @@ def test_whole_pick_in_process_matches_the_core_judge(graph, robot):
                          load_judge_config())
     assert result["outcome"] == verdict.outcome.value
     assert result["success"] == ("true" if verdict.success else "false")
+
+
+def test_plan_shoe_answers_with_the_plan_and_moves_nothing(graph, robot):
+    """``/plan_shoe``: a frame newer than the call, its trajectory planned by the streamer,
+    the answer with the motion's duration and the stage latencies; not a single setpoint.
+    It shares ``/pick_shoe``'s one-at-a-time rule."""
+    node = streamer(graph, joint_state_timeout_s=IN_PROCESS_STATE_TIMEOUT_S)
+    sim = arm(graph, judge=False)
+    coordinator_client(graph)
+    plan_client = graph.probe.create_client(Trigger, "/plan_shoe")
+    assert plan_client.wait_for_service(timeout_sec=WAIT_S)
+    reports = graph.record(DiagnosticStatus, "/pick_coordinator/report", qos.DIAGNOSTICS,
+                           ms.status_values)
+    setpoints = graph.record(Float64MultiArray, "/forward_position_controller/commands",
+                             SETPOINT_QOS, lambda m: np.array(m.data))
+    planned = graph.record(JointTrajectory, "/ptpnet/planned_joint_trajectory", qos.LATCHED)
+    probe = graph.probe
+    camera_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory", qos.LATCHED)
+    robot_pub = probe.create_publisher(PoseArray, "/ptpnet/trajectory_robot", qos.LATCHED)
+    W = pick_waypoints()
+
+    def perceive() -> None:
+        stamp = now_stamp(probe)
+        camera_pub.publish(matrices_to_pose_array(W, "camera_color_optical_frame", stamp))
+        robot_pub.publish(matrices_to_pose_array(W, "base_link", stamp))
+
+    wait_joint_states(graph, node)
+    camera = probe.create_timer(0.1, perceive)
+    future, done = call(plan_client)
+    assert done.wait(60.0)
+    camera.cancel()
+    answer = future.result()
+    report = reports.wait_for(lambda v: True, "a report")
+    assert answer.success, answer.message
+    assert report["service"] == "/plan_shoe" and report["outcome"] == "planned"
+    reference = time_joint_path(robot.solve_trajectory_ik(W, sim.home), robot.limits)
+    assert float(report["duration_s"]) == pytest.approx(reference.duration_s, rel=1e-5)
+    assert answer.message.startswith(f"planned: a {reference.duration_s:.2f} s motion")
+    assert "nothing moved" in answer.message and "IK + timing" in answer.message
+    assert planned.wait_for(lambda m: True, "the planned joint trajectory")
+    threading.Event().wait(0.3)
+    assert setpoints.items == [] and not node.executing
 
 
 @pytest.mark.parametrize("camera_ms, robot_ms, expected", [
