@@ -10,7 +10,10 @@ graph is up, then for each pick calls ``/sim_camera/reset`` (a new scene), waits
 cores from the perception chain, whose latency then rose with it), calls ``/pick_shoe``, and
 reads the coordinator's report. It prints the success rate (also per shoe family, from the
 scene each reset drew) and a latency table (median and p95 per stage), or with ``--json`` the
-figures (``per_shoe`` and ``per_family`` as ``ptpnet eval`` gives them). Shutdown is always
+figures (``per_shoe`` and ``per_family`` as ``ptpnet eval`` gives them). With ``--serve`` it
+makes no picks and keeps the graph up, on ``ROS_DOMAIN_ID`` unless ``--domain-id`` says
+otherwise, until Ctrl-C or SIGTERM, for ``ptpnet pick`` (:mod:`ptpnet_ros.call`) or any
+other program to call its services; a node that dies ends it. Shutdown is always
 clean: SIGINT to every node, a bounded wait, then SIGTERM and SIGKILL for any that is left;
 children also get SIGTERM from the kernel should this process die without a chance to clean
 up.
@@ -296,7 +299,18 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
         raise ConfigError(f"--picks must be >= 0, got {args.picks}")
     params = node_params(args)
     nodes = [name for name in CELL_NODES if name not in args.without]
-    domain_id = args.domain_id if args.domain_id is not None else 1 + os.getpid() % 100
+    if args.domain_id is not None:
+        domain_id = args.domain_id
+    elif args.serve:
+        # Served, the graph is for other programs to reach: the domain they default to.
+        from ptpnet_ros.call import default_domain_id
+
+        try:
+            domain_id = default_domain_id()
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+    else:
+        domain_id = 1 + os.getpid() % 100
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
@@ -321,8 +335,10 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
             client.spin_for(0.1)
         figures["startup_s"] = time.monotonic() - t0
         say(f"graph up in {figures['startup_s']:.1f} s")
+        if args.serve:
+            _serve(procs, client, domain_id, figures, say)
         wait_for_scene = "sim_arm" in nodes and "sim_camera" in nodes
-        for i in range(1, args.picks + 1):
+        for i in range(1, 0 if args.serve else args.picks + 1):
             procs.check_alive()
             scene: dict = {}
             if "sim_camera" in nodes:
@@ -392,6 +408,23 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
     return figures
 
 
+def _serve(procs: NodeProcesses, client: CellClient, domain_id: int, figures: dict,
+           say: Callable[[str], None]) -> None:
+    """``--serve``: keep the graph up until Ctrl-C or SIGTERM (the normal end: the nodes are
+    then stopped as after the picks), or until a node dies (:class:`CellError`)."""
+    say(f"serving on ROS domain {domain_id}: call /pick_shoe or /plan_shoe (`ptpnet pick "
+        f"[--plan] [--reset] --domain-id {domain_id}`), /sim_camera/reset for a new scene; "
+        f"Ctrl-C stops every node")
+    t0 = time.monotonic()
+    try:
+        while True:
+            procs.check_alive()
+            client.spin_for(0.5)
+    except KeyboardInterrupt:
+        say("stopping every node")
+    figures["served_s"] = time.monotonic() - t0
+
+
 def _scene_of(message: str) -> dict:
     """The scene ``/sim_camera/reset`` answered with (JSON: shoe, family, …); {} when the
     answer is not that."""
@@ -413,6 +446,11 @@ def _number(text: str | None) -> float | None:
 def print_figures(figures: dict) -> None:
     from ptpnet_core.cli.output import print_table
 
+    if "served_s" in figures:
+        print(f"served for {figures['served_s']:.1f} s; shutdown "
+              f"{'clean' if figures['shutdown_clean'] else 'NOT clean'}: "
+              + ", ".join(f"{k} {v['returncode']}" for k, v in figures["shutdown"].items()))
+        return
     rate = figures["success_rate"]
     print(f"{figures['successes']}/{figures['n']} picks succeeded"
           + (f" ({rate:.0%})" if rate is not None else ""))

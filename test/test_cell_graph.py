@@ -158,6 +158,59 @@ def test_sigint_to_the_runner_stops_every_node(tmp_path, ros_domain_id):
             os.kill(int(pid), 0)
 
 
+def pick(domain_id: int, *args: str) -> tuple[int, dict]:
+    """``ptpnet pick --json ARGS`` on ``domain_id`` (its client, ``python -m
+    ptpnet_ros.call``): (exit status, the answer)."""
+    result = subprocess.run([sys.executable, "-m", "ptpnet_ros.call", "--json",
+                             "--domain-id", str(domain_id), *args],
+                            capture_output=True, text=True, timeout=120)
+    return result.returncode, json.loads(result.stdout)
+
+
+def test_a_served_graph_answers_ptpnet_pick_and_stops_cleanly(tmp_path, ros_domain_id):
+    """``ptpnet cell --serve`` keeps the graph up for calls from elsewhere (``ptpnet pick``,
+    or any rclpy client) and stops every node on SIGINT as a normal end (exit 0). Without
+    the perception nodes the calls fail within the coordinator's bound and say why."""
+    command = [sys.executable, "-m", "ptpnet_ros.cell", "--serve", "--json", "--domain-id",
+               str(ros_domain_id), "--log-dir", str(tmp_path / "logs"),
+               "--without", "sim_camera", "--without", "rgbd_ingest", "--without",
+               "segmentation", "--without", "inference", "--without", "camera_to_robot",
+               "--param", "pick_coordinator:trajectory_timeout_s:=1.0"]
+    runner = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                          signal.SIG_IGN))
+    try:
+        for line in runner.stderr:
+            if line.startswith("serving on"):
+                break
+        else:
+            pytest.fail(f"the runner ended before serving: {runner.communicate()}")
+        assert f"ROS domain {ros_domain_id}" in line
+        for args, service in (((), "/pick_shoe"), (("--plan",), "/plan_shoe")):
+            status, answer = pick(ros_domain_id, *args)
+            assert status == 1, answer
+            assert answer["service"] == service and answer["success"] is False
+            assert answer["message"].startswith("no_trajectory: no trajectory from "
+                                                "/ptpnet/trajectory_robot within 1 s")
+        # A service the served graph does not have (sim_camera is left out).
+        status, answer = pick(ros_domain_id, "--reset", "--service-wait", "1")
+        assert status == 2 and answer["service"] == "/sim_camera/reset", answer
+        assert answer["message"] == (f"no /sim_camera/reset on ROS domain {ros_domain_id} "
+                                     f"within 1 s: is the graph running (ptpnet cell --serve "
+                                     f"--domain-id {ros_domain_id})?")
+        runner.send_signal(signal.SIGINT)
+        out, err = runner.communicate(timeout=60)
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+            runner.wait()
+    assert runner.returncode == 0, err
+    figures = json.loads(out)
+    assert figures["n"] == 0 and figures["served_s"] > 0
+    assert figures["shutdown_clean"] is True, figures["shutdown"]
+    assert_all_gone(figures["shutdown"])
+
+
 def test_latency_bench_resends_a_command_the_streamer_never_answered():
     from ptpnet_ros import motion_status as ms
     from ptpnet_ros.latency_bench import ExecutionProbe

@@ -211,3 +211,59 @@ def test_the_latency_bench_refuses_bad_rates_counts_and_waits(option, value, mes
     assert f"argument {option}: {message}" in capsys.readouterr().err
     args = parser.parse_args(["--stop-after-s", "0", "--executions", "0"])
     assert (args.stop_after_s, args.executions, args.fps) == (0.0, 0, 30.0)
+
+
+def test_pick_relays_its_options_to_the_ros_client_unchanged(capsys):
+    """``ptpnet pick`` runs ``python -m ptpnet_ros.call`` with :func:`to_argv` of its options,
+    which the client parses back into the same values; bad values stop in argparse."""
+    import argparse
+
+    from ptpnet_core.cli.pick import add_arguments, to_argv
+
+    args = build_parser().parse_args(["pick", "--plan", "--reset", "--timeout", "30",
+                                      "--service-wait", "2.5", "--domain-id", "42", "--json"])
+    client = argparse.ArgumentParser()
+    add_arguments(client)
+    again = client.parse_args(to_argv(args))
+    for name in ("plan", "reset", "timeout", "service_wait", "domain_id", "json"):
+        assert getattr(again, name) == getattr(args, name), name
+    defaults = client.parse_args(to_argv(build_parser().parse_args(["pick"])))
+    assert (defaults.plan, defaults.reset, defaults.domain_id) == (False, False, None)
+    err = usage_error(["pick", "--service-wait", "nan"], capsys)
+    assert "argument --service-wait: must be a finite number, got nan" in err
+    err = usage_error(["pick", "--domain-id", "300"], capsys)
+    assert "argument --domain-id: must be a ROS domain id in [0, 232], got 300" in err
+
+
+@pytest.mark.parametrize(("value", "expected"), [("", 0), ("  ", 0), ("7", 7), ("232", 232),
+                                                 ("233", None), ("-1", None), ("x", None)])
+def test_the_default_domain_is_ros_domain_id_as_rclpy_reads_it(value, expected, monkeypatch):
+    from ptpnet_ros.call import default_domain_id
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", value)
+    if expected is None:
+        with pytest.raises(ValueError, match="ROS_DOMAIN_ID must be an integer in"):
+            default_domain_id()
+    else:
+        assert default_domain_id() == expected
+    monkeypatch.delenv("ROS_DOMAIN_ID")
+    assert default_domain_id() == 0
+
+
+def test_cell_relays_every_option_to_its_runner_unchanged():
+    """``ptpnet cell`` starts ``python -m ptpnet_ros.cell`` with :func:`to_argv` of its
+    options: a flag it forgot would silently not reach the runner."""
+    import argparse
+
+    from ptpnet_core.cli.cell import add_arguments, to_argv
+
+    argv = ["cell", "--picks", "3", "--seed", "4", "--json", "--serve", "--timeout", "9",
+            "--startup-timeout", "8", "--log-dir", "L", "--ptpnet-model", "p.pt",
+            "--unet-model", "u.pt", "--without", "sim_arm", "--param", "sim_camera:fps:=10.0",
+            "--domain-id", "5"]
+    args = build_parser().parse_args(argv)
+    runner = argparse.ArgumentParser()
+    add_arguments(runner)
+    again = vars(runner.parse_args(to_argv(args)))
+    given = {key: value for key, value in vars(args).items() if key in again}
+    assert again == given and set(again) <= set(vars(args))

@@ -14,7 +14,7 @@ import sys
 from ptpnet_core.errors import PtpnetError
 
 VERB_MODULES = ("shoes", "render", "capture", "plan", "dataset", "train", "eval", "judge",
-                "experiments", "bench", "cell", "demo")
+                "experiments", "bench", "cell", "pick", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="seed of the simulated scenes")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--serve", action="store_true",
+                        help="make no picks: keep the graph up until Ctrl-C, on ROS_DOMAIN_ID "
+                             "(or --domain-id), for /pick_shoe and /plan_shoe to be called "
+                             "from elsewhere (ptpnet pick); what a launch file would do")
     parser.add_argument("--timeout", type=positive_number, default=120.0,
                         help="longest wait for one /pick_shoe answer, seconds (default 120)")
     parser.add_argument("--startup-timeout", type=positive_number, default=120.0,
@@ -45,7 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "sim_camera:fps:=10.0")
     parser.add_argument("--domain-id", type=domain_id, default=None,
                         help="ROS_DOMAIN_ID of the cell (default: one derived from the "
-                             "process id, so that runs going on at once do not meet)")
+                             "process id, so that runs going on at once do not meet; with "
+                             "--serve, ROS_DOMAIN_ID or 0)")
 
 
 def to_argv(args: argparse.Namespace) -> list[str]:
@@ -55,6 +60,8 @@ def to_argv(args: argparse.Namespace) -> list[str]:
             "--ptpnet-model", args.ptpnet_model, "--unet-model", args.unet_model]
     if args.json:
         argv.append("--json")
+    if args.serve:
+        argv.append("--serve")
     for node in args.without:
         argv += ["--without", node]
     for param in args.param:
