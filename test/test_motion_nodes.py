@@ -704,7 +704,7 @@ def test_coordinator_refuses_a_second_call_at_once_and_fails_clearly_without_tra
     assert second_done.wait(WAIT_S)
     assert not first_done.is_set(), "the busy answer must not wait for the running pick"
     assert second.result().success is False
-    assert second.result().message.startswith("busy: a pick is already running")
+    assert second.result().message.startswith("busy: a pick or plan is already running")
     assert first_done.wait(WAIT_S)
     answer = first.result()
     assert answer.success is False
