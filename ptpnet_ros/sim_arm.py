@@ -33,10 +33,16 @@ NaN or wrong-length setpoints are logged and dropped.
 
 Like a real arm's controller (a UR's protective stop), the arm refuses a setpoint outside the
 robot's position limits, or one that moves a joint farther from the last command than its
-velocity limit allows in one setpoint period (1 / ``setpoint_rate_hz``, the streamer's rate,
-plus ``velocity_margin``): it holds the last command, refuses the rest of the motion's
-setpoints, logs which joint broke which limit, and reports the motion as ``arm_fault``
-(never judged as a pick). ``enforce_limits: false`` turns the check off.
+velocity limit allows in one setpoint period (plus ``velocity_margin``): it holds the last
+command, refuses the rest of the motion's setpoints, logs which joint broke which limit, and
+reports the motion as ``arm_fault`` (never judged as a pick). The period is the one the
+streamer announces with the motion (``control_rate_hz`` of its ``accepted`` status), else
+1 / ``setpoint_rate_hz``. The check is on the setpoints as a sequence at that rate, the
+contract of a forward position controller; setpoints published faster than that are not
+caught. ``enforce_limits: false`` turns the check off.
+
+A motion is judged against the scene that was loaded when it began: a reset during a pick
+changes the scene for the next one, not under the arm.
 """
 
 from __future__ import annotations
@@ -142,6 +148,8 @@ class Motion:
     :param plan: (N, 4, 4) the planned waypoints T_base_E, None if they were not heard.
     :param fault: why the arm refused a setpoint of this motion (a protective stop), "" if
         it did not.
+    :param scene: the scene loaded when the motion began (None: none was yet; the judge
+        then waits for one).
     """
 
     q: np.ndarray
@@ -151,6 +159,7 @@ class Motion:
     ended_by: str
     plan: np.ndarray | None
     fault: str = ""
+    scene: dict | None = None
 
 
 #: Step of the planned path's re-sampling for the deviation figure, metres (of any tool point).
@@ -308,7 +317,7 @@ class _Judge:
                             for k in range(planned.shape[1]))
         values = {"stamp": motion.stamp, "samples": len(motion.q), "ended_by": motion.ended_by,
                   "max_deviation_m": deviation}
-        scene = self.scene
+        scene = motion.scene if motion.scene is not None else self.scene
         logger = self._node.get_logger()
         if motion.fault:
             message = f"protective stop: {motion.fault}"
@@ -351,8 +360,10 @@ class SimArm(Node):
         # largest step a joint may make between two setpoints.
         slack = 1e-9 + LIMIT_TOLERANCE * (limits.upper - limits.lower)
         self._lower, self._upper = limits.lower - slack, limits.upper + slack
-        self._max_step = (limits.velocity / self.config.setpoint_rate_hz
-                          * (1.0 + self.config.velocity_margin) + 1e-9)
+        self._velocity = limits.velocity
+        self._default_max_step = self._max_step_at(self.config.setpoint_rate_hz)
+        self._max_step = self._default_max_step
+        self._step_ms = 1e3 / self.config.setpoint_rate_hz
         home = np.array(self.config.home if self.config.home else robot.home)
         if home.shape != (len(self.joint_names),):
             raise ConfigError(f"sim_arm home must have {len(self.joint_names)} joint positions, "
@@ -370,6 +381,7 @@ class SimArm(Node):
         self._setpoints = 0
         self._last_setpoint = -math.inf
         self._fault = ""
+        self._motion_scene: dict | None = None
         self._streamer_sent: int | None = None
         self._plan = {"stamp": "", "path_start_index": 0}
         self._plans: collections.OrderedDict[str, np.ndarray] = collections.OrderedDict()
@@ -417,6 +429,7 @@ class SimArm(Node):
             return
         if self._rows is None:
             self._rows, self._row_index, self._setpoints, self._fault = [], [], 0, ""
+            self._motion_scene = None if self._judge is None else self._judge.scene
         # Counted even when refused: the motion ends once the streamer's setpoints are in.
         self._setpoints += 1
         self._last_setpoint = time.monotonic()
@@ -428,6 +441,9 @@ class SimArm(Node):
                 self.get_logger().error(f"protective stop, holding the arm: {self._fault}")
                 return
         self._q_cmd = q
+
+    def _max_step_at(self, rate_hz: float) -> np.ndarray:
+        return self._velocity / rate_hz * (1.0 + self.config.velocity_margin) + 1e-9
 
     def _limit_fault(self, q: np.ndarray) -> str:
         """Why the setpoint ``q`` breaks a limit ("" if it does not): the first joint outside
@@ -442,7 +458,7 @@ class SimArm(Node):
         if step[j] > self._max_step[j]:
             return (f"setpoint {self._setpoints} moves {self.joint_names[j]} by "
                     f"{step[j]:.6g} rad from the last command, beyond its velocity limit over "
-                    f"one {1e3 / self.config.setpoint_rate_hz:.3g} ms setpoint period "
+                    f"one {self._step_ms:.3g} ms setpoint period "
                     f"({self._max_step[j]:.6g} rad with the {self.config.velocity_margin:g} "
                     f"margin)")
         return ""
@@ -452,6 +468,10 @@ class SimArm(Node):
         state = values.get("state")
         if state == ms.ACCEPTED:
             self._streamer_sent = None
+            # The motion's own setpoint rate, where the streamer announces it.
+            rate = ms.float_value(values, "control_rate_hz")
+            if math.isfinite(rate) and rate > 0.0:
+                self._max_step, self._step_ms = self._max_step_at(rate), 1e3 / rate
             start = ms.float_value(values, "path_start_index")
             self._plan = {"stamp": values.get("stamp", ""),
                           "path_start_index": int(start) if math.isfinite(start) else 0}
@@ -498,8 +518,10 @@ class SimArm(Node):
         stamp = self._plan["stamp"]
         motion = Motion(np.array(self._rows), np.array(self._row_index), stamp,
                         self._plan["path_start_index"], ended_by, self._plans.get(stamp),
-                        self._fault)
+                        self._fault, self._motion_scene)
         self._rows, self._streamer_sent, self._fault = None, None, ""
+        self._max_step = self._default_max_step
+        self._step_ms = 1e3 / self.config.setpoint_rate_hz
         self._plan = {"stamp": "", "path_start_index": 0}
         # Back to home for the next pick (a simulated reset: the next trajectory is planned
         # from the joint states, so it starts here).

@@ -306,6 +306,8 @@ class TrajectoryStreamer(Node):
             "path_start_index": math.ceil(trajectory.path_start_s * trajectory.control_rate_hz
                                           - 1e-9),
             "setpoints": len(trajectory.times),
+            # For a receiver that checks the steps between setpoints (sim_arm).
+            "control_rate_hz": trajectory.control_rate_hz,
         }
 
     def _on_tick(self) -> None:

@@ -553,6 +553,78 @@ def test_sim_arm_stops_on_a_setpoint_beyond_the_limits_and_serves_the_next_motio
     assert result["shoe"] == "pump_000"
 
 
+def test_sim_arm_checks_the_steps_at_the_rate_the_streamer_announces(graph, robot):
+    """Steps that a 50 Hz stream may make are a fault at sim_arm's default 125 Hz, and not
+    once the streamer's ``accepted`` status says the motion runs at 50 Hz."""
+    sim = arm(graph, judge=True, motion_end_periods=10)
+    results = graph.record(DiagnosticStatus, "/sim_arm/pick_result", qos.DIAGNOSTICS,
+                           ms.status_values)
+    scene_pub = graph.probe.create_publisher(String, "/sim/scene", qos.LATCHED)
+    scene_pub.publish(String(data=json.dumps({
+        "shoe": "pump_000", "T_W_shoe": make_transform(rot_z(0.1), [0.5, 0.0, 0.0]).tolist(),
+        "seed": 0})))
+    status_pub = graph.probe.create_publisher(DiagnosticStatus, "/ptpnet/execution_status",
+                                              qos.DIAGNOSTICS)
+    pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
+                                       SETPOINT_QOS)
+    graph.wait_matched(pub)
+    graph.wait_matched(status_pub)
+    deadline = time.monotonic() + 60.0
+    while sim.scene is None:
+        assert time.monotonic() < deadline, "sim_arm never loaded the scene"
+        threading.Event().wait(0.01)
+    step = 0.8 * robot.limits.velocity / 50.0  # within the limits at 50 Hz, not at 125 Hz
+    assert (step > robot.limits.velocity / 125.0 * 1.05).all()
+
+    def motion(announce: float | None, stamp: str) -> dict:
+        seen = len(results.items)
+        if announce is not None:
+            status_pub.publish(ms.make_status("trajectory_streamer", ms.OK, "accepted", {
+                "state": ms.ACCEPTED, "stamp": stamp, "control_rate_hz": announce}))
+            threading.Event().wait(0.2)
+        for k in (1, 2, 3):
+            pub.publish(Float64MultiArray(data=(sim.home - k * step).tolist()))
+        deadline = time.monotonic() + 60.0
+        while len(results.items) <= seen:
+            assert time.monotonic() < deadline, "no verdict within 60 s"
+            threading.Event().wait(0.01)
+        return results.items[seen]
+
+    assert motion(None, "")["outcome"] == "arm_fault"
+    assert motion(50.0, "1.000000000")["outcome"] != "arm_fault"
+    # The announced rate is that motion's: the next one without it is checked at 125 Hz.
+    assert motion(None, "")["outcome"] == "arm_fault"
+
+
+def test_sim_arm_judges_a_motion_against_the_scene_it_began_in(graph):
+    """A reset while the arm moves (``ptpnet pick --reset`` beside a running pick) changes the
+    scene for the next motion, not the verdict of this one."""
+    sim = arm(graph, judge=True, motion_end_periods=25)
+    results = graph.record(DiagnosticStatus, "/sim_arm/pick_result", qos.DIAGNOSTICS,
+                           ms.status_values)
+    scene_pub = graph.probe.create_publisher(String, "/sim/scene", qos.LATCHED)
+    pub = graph.probe.create_publisher(Float64MultiArray, "/forward_position_controller/commands",
+                                       SETPOINT_QOS)
+    graph.wait_matched(pub)
+
+    def scene(shoe: str) -> None:
+        scene_pub.publish(String(data=json.dumps({
+            "shoe": shoe, "T_W_shoe": make_transform(rot_z(0.1), [0.5, 0.0, 0.0]).tolist(),
+            "seed": 0})))
+        deadline = time.monotonic() + 60.0
+        while sim.scene is None or sim.scene["name"] != shoe:
+            assert time.monotonic() < deadline, f"sim_arm never loaded {shoe}"
+            threading.Event().wait(0.01)
+
+    scene("pump_000")
+    step = np.full(6, 0.002)
+    pub.publish(Float64MultiArray(data=(sim.home + step).tolist()))
+    scene("sneaker_000")  # loaded while the motion goes on
+    pub.publish(Float64MultiArray(data=(sim.home + 2 * step).tolist()))
+    result = results.wait_for(lambda v: True, "the motion's verdict", 60.0)
+    assert result["shoe"] == "pump_000", result
+
+
 def test_sim_arm_rides_out_a_pause_in_the_setpoints(graph):
     """A loaded machine delays the streamer's setpoints by tenths of a second; the arm must not
     take that for the end of the motion (judging half a pick and jumping home)."""
