@@ -62,6 +62,8 @@ STAGES = (("image_to_trajectory", "image → trajectory"),
           ("ik_timing", "IK + timing"),
           ("execution", "execution"),
           ("judge", "judge"))
+#: At shutdown, how long a waiting call is given to answer "shutdown", seconds.
+SHUTDOWN_ANSWER_WAIT_S = 1.0
 #: Longest wait for the camera-frame trajectory once its robot-frame copy is here, seconds.
 CAMERA_COPY_WAIT_S = 2.0
 #: While pairing the two copies of a trajectory, how often both inboxes are looked at, seconds.
@@ -225,11 +227,20 @@ class PickCoordinator(Node):
                       else convert(msg))
         return callback
 
-    def destroy_node(self) -> None:
-        # Wake a call that is waiting, so that shutdown never waits out its timeouts.
+    def prepare_shutdown(self, wait_s: float = SHUTDOWN_ANSWER_WAIT_S) -> None:
+        """Wake a call that is waiting (it answers "shutdown") and give it up to ``wait_s``
+        to finish, while the executor can still send its answer (``spin.run_node`` calls
+        this before stopping the executor)."""
         for inbox in (self._camera_trajectories, self._robot_trajectories, self._statuses,
                       self._results, self._rejections, self._drops):
             inbox.close()
+        deadline = time.monotonic() + wait_s
+        while self._busy.locked() and time.monotonic() < deadline:
+            threading.Event().wait(0.01)
+
+    def destroy_node(self) -> None:
+        # Wake a call that is waiting, so that shutdown never waits out its timeouts.
+        self.prepare_shutdown(wait_s=0.0)
         super().destroy_node()
 
     # -- the service ------------------------------------------------------------------------

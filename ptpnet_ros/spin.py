@@ -165,6 +165,12 @@ def run_node(make_node: Callable[[], Node], logger_name: str,
         # A second Ctrl-C or a SIGTERM during the teardown ends the process at once.
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_DFL)
+        # A node whose service callbacks wait (pick_coordinator) wakes them here, while
+        # their services can still send the answer; destroyed first, the answer was lost and
+        # the caller waited out its own timeout.
+        prepare = getattr(node, "prepare_shutdown", None)
+        if prepare is not None:
+            prepare()
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
