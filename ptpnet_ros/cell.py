@@ -57,6 +57,12 @@ READY = {
     "sim_arm": ("publisher", "/joint_states"),
     "pick_coordinator": ("service", "/pick_shoe"),
 }
+#: How long a run watches its ROS domain for another cell's nodes before starting its own,
+#: seconds: a new participant here learned the node names of a running graph after 2.2–2.5 s
+#: in five tries (at 1.5 s a second served cell once went ahead on a taken domain).
+DISCOVERY_WAIT_S = 3.5
+#: Domains a run that chose its own tries before it gives up.
+DOMAIN_TRIES = 10
 #: Longest wait, after a reset, for sim_arm to have loaded the new scene, seconds. Past it the
 #: pick goes ahead (sim_arm judges against the scene once loaded) and later picks do not wait.
 SCENE_WAIT_S = 15.0
@@ -173,7 +179,9 @@ class NodeProcesses:
 class CellClient:
     """The runner's own ROS node: waits for the graph, calls the services, reads the reports."""
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, namespace: str = "") -> None:
+        """:param namespace: the graph's namespace ("" for the root), prefixed to the names
+        this client uses."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
@@ -197,16 +205,28 @@ class CellClient:
         self.reports: list[dict] = []
         self.scene_statuses: list[dict] = []
         self.node.create_subscription(
-            DiagnosticStatus, "/pick_coordinator/report",
+            DiagnosticStatus, f"{namespace}/pick_coordinator/report",
             lambda msg: self.reports.append(ms.status_values(msg)), qos.DIAGNOSTICS)
         self.node.create_subscription(
-            DiagnosticStatus, "/sim_arm/scene_status",
+            DiagnosticStatus, f"{namespace}/sim_arm/scene_status",
             lambda msg: self.scene_statuses.append(ms.status_values(msg)), qos.LATCHED)
-        self.clients = {name: self.node.create_client(Trigger, name)
+        self.clients = {f"{namespace}{name}": self.node.create_client(Trigger,
+                                                                     f"{namespace}{name}")
                         for name in ("/sim_camera/reset", "/pick_shoe")}
 
     def spin_for(self, seconds: float) -> None:
         self.executor.spin_once(timeout_sec=seconds)
+
+    def cell_nodes_on_domain(self, wait_s: float) -> list[str]:
+        """The cell's nodes (``CELL_NODES``, in any namespace) discovered on this domain
+        within ``wait_s`` seconds (returns as soon as one is), sorted."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            found = sorted({name for name, _ in self.node.get_node_names_and_namespaces()
+                            if name in CELL_NODES})
+            if found or time.monotonic() > deadline:
+                return found
+            self.spin_for(0.1)
 
     def missing(self, expected: dict[str, tuple[str, str]]) -> list[str]:
         """The nodes of ``expected`` whose entity is not discovered yet."""
@@ -313,10 +333,11 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
         domain_id = 1 + os.getpid() % 100
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
+    # Only a domain this run chose itself may be traded for the next free one.
+    client, domain_id = _claim_domain(domain_id, args.domain_id is None and not args.serve)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
                RCUTILS_COLORIZED_OUTPUT="0")
     procs = NodeProcesses(log_dir, env)
-    client = None
     figures: dict = {"n": 0, "picks": [], "domain_id": domain_id, "log_dir": str(log_dir),
                      "nodes": nodes}
     try:
@@ -324,7 +345,6 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
             procs.start(name, params[name])
         pids = " ".join(f"{name}={proc.pid}" for name, proc in procs.procs.items())
         say(f"started {len(nodes)} nodes on ROS domain {domain_id} ({pids}); logs in {log_dir}")
-        client = CellClient(domain_id)
         t0 = time.monotonic()
         expected = {name: READY[name] for name in nodes}
         while missing := client.missing(expected):
@@ -379,8 +399,7 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
             figures["picks"].append(pick)
             say(f"pick {i}/{args.picks}: {answer.message}")
     finally:
-        if client is not None:
-            client.close()
+        client.close()
         figures["shutdown"] = procs.stop()
     picks = figures["picks"]
     figures["n"] = len(picks)
@@ -406,6 +425,32 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
     figures["shutdown_clean"] = all(s["returncode"] == 0 and s["signal"] in (None, "SIGINT")
                                     for s in figures["shutdown"].values())
     return figures
+
+
+def _claim_domain(domain_id: int, may_move: bool) -> tuple[CellClient, int]:
+    """A client on a ROS domain where no node of a cell runs yet, and that domain.
+
+    Another cell on the same domain would answer this one's calls and drive its arm (two
+    streamers streaming one plan into two arms gave ``arm_fault``), and its nodes would make
+    this one's look up at once. So the domain is watched for ``DISCOVERY_WAIT_S`` first; where
+    a cell's nodes show, the run moves to the next domain when it chose the domain itself
+    (``may_move``, at most ``DOMAIN_TRIES`` times), and is refused otherwise.
+
+    :raises CellError: naming the domain and the nodes found on it.
+    """
+    for _ in range(DOMAIN_TRIES):
+        client = CellClient(domain_id)
+        found = client.cell_nodes_on_domain(DISCOVERY_WAIT_S)
+        if not found:
+            return client, domain_id
+        client.close()
+        if not may_move:
+            raise CellError(f"ROS domain {domain_id} already has a cell's nodes running "
+                            f"({', '.join(found)}): stop that cell (ptpnet cell --serve?) or "
+                            f"pass another --domain-id")
+        domain_id = 1 + domain_id % 100
+    raise CellError(f"no ROS domain free of other cells' nodes after {DOMAIN_TRIES} tries: "
+                    f"pass a --domain-id")
 
 
 def _serve(procs: NodeProcesses, client: CellClient, domain_id: int, figures: dict,

@@ -11,9 +11,13 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
+import rclpy
 import torch
+from rclpy.executors import SingleThreadedExecutor
+from std_srvs.srv import Trigger
 
 from ptpnet_core.checkpoint import save_checkpoint
 from ptpnet_core.models import PtPNet, PtPNetConfig, UNet, UNetConfig
@@ -167,18 +171,24 @@ def pick(domain_id: int, *args: str) -> tuple[int, dict]:
     return result.returncode, json.loads(result.stdout)
 
 
-def test_a_served_graph_answers_ptpnet_pick_and_stops_cleanly(tmp_path, ros_domain_id):
+MOTION_ONLY = ["--without", "sim_camera", "--without", "rgbd_ingest", "--without",
+               "segmentation", "--without", "inference", "--without", "camera_to_robot"]
+
+
+def test_a_served_graph_answers_ptpnet_pick_and_stops_cleanly(tmp_path, ros_domain_id,
+                                                             ros_context):
     """``ptpnet cell --serve`` keeps the graph up for calls from elsewhere (``ptpnet pick``,
-    or any rclpy client) and stops every node on SIGINT as a normal end (exit 0). Without
-    the perception nodes the calls fail within the coordinator's bound and say why."""
-    command = [sys.executable, "-m", "ptpnet_ros.cell", "--serve", "--json", "--domain-id",
-               str(ros_domain_id), "--log-dir", str(tmp_path / "logs"),
-               "--without", "sim_camera", "--without", "rgbd_ingest", "--without",
-               "segmentation", "--without", "inference", "--without", "camera_to_robot",
-               "--param", "pick_coordinator:trajectory_timeout_s:=1.0"]
-    runner = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, preexec_fn=lambda: signal.signal(signal.SIGINT,
-                                                                          signal.SIG_IGN))
+    or any rclpy client). Without the perception nodes the calls fail within the
+    coordinator's bound and say why; a second cell on the same domain is refused; a SIGTERM
+    to the ``ptpnet`` command itself (started from a script: SIGINT ignored) stops every node,
+    exit 0, and a call still waiting is answered "shutdown" at once, not at its timeout."""
+    ptpnet = os.path.join(os.path.dirname(sys.executable), "ptpnet")
+    served = ["--serve", "--json", "--domain-id", str(ros_domain_id), *MOTION_ONLY]
+    runner = subprocess.Popen([ptpnet, "cell", *served, "--log-dir", str(tmp_path / "logs"),
+                               "--param", "pick_coordinator:trajectory_timeout_s:=2.0"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    client = executor = None
     try:
         for line in runner.stderr:
             if line.startswith("serving on"):
@@ -191,19 +201,48 @@ def test_a_served_graph_answers_ptpnet_pick_and_stops_cleanly(tmp_path, ros_doma
             assert status == 1, answer
             assert answer["service"] == service and answer["success"] is False
             assert answer["message"].startswith("no_trajectory: no trajectory from "
-                                                "/ptpnet/trajectory_robot within 1 s")
+                                                "/ptpnet/trajectory_robot within 2 s")
         # A service the served graph does not have (sim_camera is left out).
         status, answer = pick(ros_domain_id, "--reset", "--service-wait", "1")
         assert status == 2 and answer["service"] == "/sim_camera/reset", answer
         assert answer["message"] == (f"no /sim_camera/reset on ROS domain {ros_domain_id} "
-                                     f"within 1 s: is the graph running (ptpnet cell --serve "
-                                     f"--domain-id {ros_domain_id})?")
-        runner.send_signal(signal.SIGINT)
+                                     f"within 1 s: is sim_camera running? (a real camera has "
+                                     f"no reset)")
+        # A second cell on this domain would answer these calls and drive its own arm.
+        second = subprocess.run([sys.executable, "-m", "ptpnet_ros.cell", *served,
+                                 "--log-dir", str(tmp_path / "logs2")],
+                                capture_output=True, text=True, timeout=60)
+        assert second.returncode == 1, second
+        assert (f"ptpnet cell: error: ROS domain {ros_domain_id} already has a cell's nodes "
+                f"running (") in second.stderr
+        assert "stop that cell (ptpnet cell --serve?) or pass another --domain-id" in \
+            second.stderr
+        assert not (tmp_path / "logs2").exists() or not any((tmp_path / "logs2").iterdir())
+        # A call that is still waiting (for a trajectory, up to 2 s) when the cell stops.
+        client = rclpy.create_node("served_test_client", context=ros_context)
+        trigger = client.create_client(Trigger, "/pick_shoe")
+        assert trigger.wait_for_service(timeout_sec=20.0)
+        waiting = trigger.call_async(Trigger.Request())
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(client)
+        executor.spin_until_future_complete(waiting, timeout_sec=0.3)
+        assert not waiting.done()
+        runner.send_signal(signal.SIGTERM)
+        t_stop = time.monotonic()
+        executor.spin_until_future_complete(waiting, timeout_sec=20.0)
+        answered_s = time.monotonic() - t_stop
         out, err = runner.communicate(timeout=60)
     finally:
         if runner.poll() is None:
             runner.kill()
             runner.wait()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if client is not None:
+            client.destroy_node()
+    assert waiting.done(), "the waiting call was never answered"
+    assert waiting.result().message == "shutdown: pick_coordinator is shutting down"
+    assert answered_s < 5.0
     assert runner.returncode == 0, err
     figures = json.loads(out)
     assert figures["n"] == 0 and figures["served_s"] > 0

@@ -221,14 +221,21 @@ def test_pick_relays_its_options_to_the_ros_client_unchanged(capsys):
     from ptpnet_core.cli.pick import add_arguments, to_argv
 
     args = build_parser().parse_args(["pick", "--plan", "--reset", "--timeout", "30",
-                                      "--service-wait", "2.5", "--domain-id", "42", "--json"])
+                                      "--service-wait", "2.5", "--domain-id", "42", "--json",
+                                      "--namespace", "/cell2/"])
+    assert args.namespace == "/cell2"
     client = argparse.ArgumentParser()
     add_arguments(client)
     again = client.parse_args(to_argv(args))
-    for name in ("plan", "reset", "timeout", "service_wait", "domain_id", "json"):
+    for name in ("plan", "reset", "timeout", "service_wait", "domain_id", "json", "namespace"):
         assert getattr(again, name) == getattr(args, name), name
     defaults = client.parse_args(to_argv(build_parser().parse_args(["pick"])))
     assert (defaults.plan, defaults.reset, defaults.domain_id) == (False, False, None)
+    assert defaults.namespace == "/"
+    for bad in ("cell2", "/cell 2", "/2cell", "//"):
+        err = usage_error(["pick", "--namespace", bad], capsys)
+        assert f"argument --namespace: must be an absolute ROS namespace such as /cell2, got " \
+               f"{bad!r}" in err
     err = usage_error(["pick", "--service-wait", "nan"], capsys)
     assert "argument --service-wait: must be a finite number, got nan" in err
     err = usage_error(["pick", "--domain-id", "300"], capsys)

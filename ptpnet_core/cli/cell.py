@@ -1,15 +1,16 @@
 """``ptpnet cell``: run the simulated cell (every node its own process) and pick N times.
 
 The runner is ``python -m ptpnet_ros.cell``, the ROS client side; this verb never imports rclpy
-(``ptpnet_core`` does not), so it starts the runner as a subprocess with the same arguments and
-relays its output and exit status. The arguments are defined here, once, for both.
+(``ptpnet_core`` does not), so it replaces itself with the runner (``exec``, the same
+arguments): Ctrl-C, a supervisor's SIGTERM and a script's ``kill -INT`` then reach the runner
+itself, which stops every node. (As a child process it did not: a SIGTERM ended only this front
+end and left the whole graph running.) The arguments are defined here, once, for both.
 """
 
 from __future__ import annotations
 
 import argparse
-import signal
-import subprocess
+import os
 import sys
 
 from ptpnet_core.cli.options import domain_id, non_negative_int, positive_number
@@ -29,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--serve", action="store_true",
                         help="make no picks: keep the graph up until Ctrl-C, on ROS_DOMAIN_ID "
                              "(or --domain-id), for /pick_shoe and /plan_shoe to be called "
-                             "from elsewhere (ptpnet pick); what a launch file would do")
+                             "from elsewhere (ptpnet pick); what a launch file would do "
+                             "(--picks and --timeout do not apply)")
     parser.add_argument("--timeout", type=positive_number, default=120.0,
                         help="longest wait for one /pick_shoe answer, seconds (default 120)")
     parser.add_argument("--startup-timeout", type=positive_number, default=120.0,
@@ -82,15 +84,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    command = [sys.executable, "-m", "ptpnet_ros.cell", *to_argv(args)]
-    child = subprocess.Popen(command)
-    try:
-        return child.wait()
-    except KeyboardInterrupt:
-        # Ctrl-C reached the runner too (same process group); let it shut the cell down.
-        try:
-            child.wait(timeout=30.0)
-        except subprocess.TimeoutExpired:
-            child.send_signal(signal.SIGTERM)
-            child.wait()
-        return 130
+    exec_module("ptpnet_ros.cell", to_argv(args))
+    return 1  # not reached: exec_module does not return
+
+
+def exec_module(module: str, argv: list[str]) -> None:
+    """Replace this process with ``python -m MODULE ARGV`` (the same interpreter)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(sys.executable, [sys.executable, "-m", module, *argv])

@@ -10,9 +10,8 @@ rclpy itself, and the arguments are defined here once for both.
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 
+from ptpnet_core.cli.cell import exec_module
 from ptpnet_core.cli.options import domain_id, positive_number
 
 
@@ -27,11 +26,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="longest wait for the service to be there, seconds (default 10)")
     parser.add_argument("--domain-id", type=domain_id, default=None,
                         help="ROS domain of the graph (default: ROS_DOMAIN_ID, else 0)")
+    parser.add_argument("--namespace", type=ros_namespace, default="/",
+                        help="namespace the graph's nodes run in (-r __ns:=...; default /)")
     parser.add_argument("--json", action="store_true", help="print the answer as JSON")
 
 
+def ros_namespace(text: str) -> str:
+    """``type=`` for ``--namespace``: an absolute ROS namespace, returned without a trailing
+    slash ("/" for the root)."""
+    name = text[:-1] if len(text) > 1 and text.endswith("/") else text
+    tokens = name[1:].split("/") if name != "/" else []
+    if not name.startswith("/") or "//" in text or any(
+            not token or not (token[0].isalpha() or token[0] == "_")
+            or not all(c.isalnum() or c == "_" for c in token) for token in tokens):
+        raise argparse.ArgumentTypeError(
+            f"must be an absolute ROS namespace such as /cell2, got {text!r}")
+    return name
+
+
 def to_argv(args: argparse.Namespace) -> list[str]:
-    argv = ["--timeout", str(args.timeout), "--service-wait", str(args.service_wait)]
+    argv = ["--timeout", str(args.timeout), "--service-wait", str(args.service_wait),
+            "--namespace", args.namespace]
     for flag in ("plan", "reset", "json"):
         if getattr(args, flag):
             argv.append(f"--{flag}")
@@ -52,4 +67,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    return subprocess.call([sys.executable, "-m", "ptpnet_ros.call", *to_argv(args)])
+    # Replaced by the client (as ``ptpnet cell`` is by its runner), so that signals reach it.
+    exec_module("ptpnet_ros.call", to_argv(args))
+    return 1  # not reached
