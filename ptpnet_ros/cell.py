@@ -457,9 +457,12 @@ def _serve(procs: NodeProcesses, client: CellClient, domain_id: int, figures: di
            say: Callable[[str], None]) -> None:
     """``--serve``: keep the graph up until Ctrl-C or SIGTERM (the normal end: the nodes are
     then stopped as after the picks), or until a node dies (:class:`CellError`)."""
-    say(f"serving on ROS domain {domain_id}: call /pick_shoe or /plan_shoe (`ptpnet pick "
-        f"[--plan] [--reset] --domain-id {domain_id}`), /sim_camera/reset for a new scene; "
-        f"Ctrl-C stops every node")
+    if "pick_coordinator" in procs.procs:
+        calls = (f"call /pick_shoe or /plan_shoe (`ptpnet pick [--plan] [--reset] --domain-id "
+                 f"{domain_id}`), /sim_camera/reset for a new scene")
+    else:
+        calls = "pick_coordinator is left out, so nothing serves /pick_shoe"
+    say(f"serving on ROS domain {domain_id}: {calls}; Ctrl-C stops every node")
     t0 = time.monotonic()
     try:
         while True:

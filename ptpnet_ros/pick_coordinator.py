@@ -220,6 +220,11 @@ class PickCoordinator(Node):
         self.get_logger().info(f"ready: {self.resolve_service_name(service.srv_name)}, "
                                f"{self.resolve_service_name(plan.srv_name)}")
 
+    def _name(self, topic: str) -> str:
+        """``topic`` as this node resolves it (``/ptpnet/...`` in the root namespace), for the
+        answers, so that they name the topics of a namespaced cell."""
+        return self.resolve_topic_name(topic)
+
     def _inbox_callback(self, inbox: _Inbox, convert: Callable[[Any], Any] | None = None
                         ) -> Callable[[Any], None]:
         def callback(msg: Any) -> None:
@@ -309,7 +314,8 @@ class PickCoordinator(Node):
             self._stage_latencies(report, stamp_ns, arrival_ns, camera)
             if len(trajectory.poses) != cfg.n_waypoints:
                 raise _PickError("bad_trajectory", f"not executed: the trajectory on "
-                                 f"/ptpnet/trajectory_robot has {len(trajectory.poses)} poses, "
+                                 f"{self._name('ptpnet/trajectory_robot')} has "
+                                 f"{len(trajectory.poses)} poses, "
                                  f"expected n_waypoints = {cfg.n_waypoints}")
 
             publisher = self.execute_pub if execute else self.plan_pub
@@ -342,7 +348,8 @@ class PickCoordinator(Node):
                                       f"({status.get('setpoints', '?')} setpoints), within "
                                       f"{report['planned_deviation_m'] * 1e3:.2f} mm of the "
                                       f"planned hook path; on "
-                                      f"/ptpnet/planned_joint_trajectory; nothing moved")
+                                      f"{self._name('ptpnet/planned_joint_trajectory')}; "
+                                      f"nothing moved")
                 return report
             limit = (duration if math.isfinite(duration) else 0.0) + cfg.execution_margin_s
             try:
@@ -363,7 +370,8 @@ class PickCoordinator(Node):
                 return report
             result_ns, result = self._wait(
                 self._results, lambda v: v.get("stamp") == stamp, cfg.judge_timeout_s,
-                "no_result", f"no /sim_arm/pick_result within {cfg.judge_timeout_s:g} s of "
+                "no_result", f"no {self._name('sim_arm/pick_result')} within "
+                             f"{cfg.judge_timeout_s:g} s of "
                              f"the end of the execution: is sim_arm running?")
             report["judge_ms"] = (result_ns - done_ns) / 1e6
             report.update(success=result.get("success") == "true",
@@ -417,7 +425,8 @@ class PickCoordinator(Node):
                                  f"dropped the {len(dropped)} frame(s) since the call; the "
                                  f"last, in {last.get('node', '?')}: {last.get('reason', '')}")
             if remaining <= 0:
-                raise _PickError("no_trajectory", f"no trajectory from /ptpnet/trajectory_robot "
+                raise _PickError("no_trajectory", f"no trajectory from "
+                                                  f"{self._name('ptpnet/trajectory_robot')} "
                                                   f"within {cfg.trajectory_timeout_s:g} s: is "
                                                   f"the inference node running?")
 

@@ -119,3 +119,36 @@ def test_two_namespaced_cells_on_one_domain_do_not_hear_each_other(ros_context, 
         executor.shutdown(timeout_sec=1.0)
         for node in (*cells, probe):
             node.destroy_node()
+
+
+def test_a_namespaced_coordinator_names_its_own_topics_in_its_answers(ros_context):
+    """The answers a user reads name the topics of the cell they called, not the root's."""
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    from ptpnet_ros.params import as_overrides
+    from ptpnet_ros.pick_coordinator import PickCoordinator
+
+    coordinator = PickCoordinator(context=ros_context, namespace="/cell2",
+                                  parameter_overrides=as_overrides({"trajectory_timeout_s": 0.5}))
+    caller = rclpy.create_node("namespace_caller", context=ros_context)
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    for node in (coordinator, caller):
+        executor.add_node(node)
+    try:
+        client = caller.create_client(Trigger, "/cell2/pick_shoe")
+        deadline = time.monotonic() + 20.0
+        while not client.service_is_ready():
+            assert time.monotonic() < deadline, "/cell2/pick_shoe never appeared"
+            executor.spin_once(timeout_sec=0.05)
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=20.0)
+        assert future.done()
+        assert future.result().message == ("no_trajectory: no trajectory from "
+                                           "/cell2/ptpnet/trajectory_robot within 0.5 s: is "
+                                           "the inference node running?")
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        for node in (coordinator, caller):
+            node.destroy_node()
