@@ -14,32 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
-from ptpnet_core.cli.options import MAX_DOMAIN_ID
 from ptpnet_core.cli.pick import add_arguments
+from ptpnet_ros.cell import CellClient, default_domain_id
 
 #: Exit status when the graph did not answer (no service, no answer in time, or gone).
 NO_ANSWER = 2
-#: How often a waiting call looks whether its server is still there, seconds.
-SERVER_CHECK_S = 1.0
-#: Consecutive checks without the server after which the call gives up.
-SERVER_GONE_CHECKS = 2
-
-
-def default_domain_id() -> int:
-    """``ROS_DOMAIN_ID`` as rclpy reads it (0 when unset or empty).
-
-    :raises ValueError: naming the variable when it is not a domain id."""
-    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
-    if not text:
-        return 0
-    if not text.isdigit() or int(text) > MAX_DOMAIN_ID:
-        raise ValueError(f"ROS_DOMAIN_ID must be an integer in [0, {MAX_DOMAIN_ID}], got "
-                         f"{text!r}")
-    return int(text)
 
 
 def _missing_hint(service: str, domain: int) -> str:
@@ -50,38 +32,20 @@ def _missing_hint(service: str, domain: int) -> str:
 
 def call_once(client, service: str, args: argparse.Namespace, domain: int) -> tuple[int, dict]:
     """Call ``service`` (a ``std_srvs/Trigger``); (exit status, answer as a dict)."""
-    from std_srvs.srv import Trigger
-
     answer = {"service": service, "domain_id": domain}
-    trigger = client.clients.get(service) or client.node.create_client(Trigger, service)
-    client.clients[service] = trigger
-    if not trigger.wait_for_service(timeout_sec=args.service_wait):
+    t0 = time.monotonic()
+    response, why = client.call_trigger(service, args.timeout, service_wait_s=args.service_wait)
+    if why == "no_service":
         answer.update(success=False, message=f"no {service} on ROS domain {domain} within "
                       f"{args.service_wait:g} s: {_missing_hint(service, domain)}")
         return NO_ANSWER, answer
-    t0 = time.monotonic()
-    future = trigger.call_async(Trigger.Request())
-    gone, next_check = 0, t0 + SERVER_CHECK_S
-    while not future.done():
-        now = time.monotonic()
-        if now - t0 > args.timeout:
-            trigger.remove_pending_request(future)
-            answer.update(elapsed_s=now - t0, success=False, message=(
-                f"{service} did not answer within {args.timeout:g} s; it may still be "
-                f"working, and refuses other calls as busy until it answers"))
-            return NO_ANSWER, answer
-        if now >= next_check:
-            # A server stopped mid-call never answers: do not wait out the whole timeout.
-            gone = 0 if trigger.service_is_ready() else gone + 1
-            next_check = now + SERVER_CHECK_S
-            if gone >= SERVER_GONE_CHECKS:
-                trigger.remove_pending_request(future)
-                answer.update(elapsed_s=now - t0, success=False, message=(
-                    f"{service} went away before answering: was the graph stopped?"))
-                return NO_ANSWER, answer
-        client.spin_for(0.1)
-    response = future.result()
     answer["elapsed_s"] = time.monotonic() - t0
+    if response is None:
+        answer.update(success=False, message=(
+            f"{service} did not answer within {args.timeout:g} s; it may still be working, "
+            f"and refuses other calls as busy until it answers" if why == "timeout" else
+            f"{service} went away before answering: was the graph stopped?"))
+        return NO_ANSWER, answer
     answer.update(success=bool(response.success), message=response.message)
     return (0 if response.success else 1), answer
 
@@ -107,8 +71,6 @@ def main(argv: list[str] | None = None) -> int:
         domain = args.domain_id if args.domain_id is not None else default_domain_id()
     except ValueError as exc:
         parser.error(str(exc))
-    from ptpnet_ros.cell import CellClient
-
     prefix = "" if args.namespace == "/" else args.namespace
     client = CellClient(domain, namespace=prefix)
     answers = []

@@ -39,10 +39,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ptpnet_core.cli.cell import CELL_NODES, add_arguments
+from ptpnet_core.cli.options import MAX_DOMAIN_ID
 from ptpnet_core.errors import ConfigError, PtpnetError
 from ptpnet_core.paths import config_dir
 
@@ -63,6 +65,10 @@ READY = {
 DISCOVERY_WAIT_S = 3.5
 #: Domains a run that chose its own tries before it gives up.
 DOMAIN_TRIES = 10
+#: While a call waits, how often its server is looked for, seconds, and after how many
+#: looks in a row without it the call gives up.
+SERVER_CHECK_S = 1.0
+SERVER_GONE_CHECKS = 2
 #: Longest wait, after a reset, for sim_arm to have loaded the new scene, seconds. Past it the
 #: pick goes ahead (sim_arm judges against the scene once loaded) and later picks do not wait.
 SCENE_WAIT_S = 15.0
@@ -239,24 +245,40 @@ class CellClient:
         return out
 
     def call(self, service: str, timeout_s: float, check=None):
-        """Call a ``Trigger`` service; its response, or None on timeout.
+        """Call a ``Trigger`` service; its response, or None when it did not answer (see
+        :meth:`call_trigger`; the service is waited for up to 5 s of ``timeout_s``)."""
+        return self.call_trigger(service, timeout_s, check, min(timeout_s, 5.0))[0]
+
+    def call_trigger(self, service: str, timeout_s: float, check=None,
+                     service_wait_s: float = 5.0) -> tuple[Any, str]:
+        """Call a ``Trigger`` service: ``(response, "")``, or ``(None, why)`` with why
+        ``"no_service"`` (not there within ``service_wait_s``), ``"timeout"`` (no answer
+        within ``timeout_s``) or ``"gone"`` (its server went away mid-call, as when the graph
+        is stopped: it will never answer, so the call does not wait out the timeout).
 
         :param check: called between short waits (e.g. to notice a node that died).
         """
-        client = self.clients.get(service) or self.node.create_client(self._trigger, service)
-        if not client.wait_for_service(timeout_sec=min(timeout_s, 5.0)):
-            return None
+        client = self.clients.get(service)
+        if client is None:
+            client = self.clients[service] = self.node.create_client(self._trigger, service)
+        if not client.wait_for_service(timeout_sec=service_wait_s):
+            return None, "no_service"
         future = client.call_async(self._trigger.Request())
         deadline = time.monotonic() + timeout_s
+        gone, next_check = 0, time.monotonic() + SERVER_CHECK_S
         # Short waits, so that a Ctrl-C (delivered between them) and a dead node are noticed.
-        while not future.done() and time.monotonic() < deadline:
+        while not future.done():
+            now = time.monotonic()
+            if now > deadline or gone >= SERVER_GONE_CHECKS:
+                client.remove_pending_request(future)
+                return None, "timeout" if now > deadline else "gone"
+            if now >= next_check:
+                gone = 0 if client.service_is_ready() else gone + 1
+                next_check = now + SERVER_CHECK_S
             self.executor.spin_once(timeout_sec=0.1)
             if check is not None:
                 check()
-        if not future.done():
-            client.remove_pending_request(future)
-            return None
-        return future.result()
+        return future.result(), ""
 
     def scene_loaded(self, scene_index: object, timeout_s: float, check=None) -> dict | None:
         """``sim_arm``'s status for scene ``scene_index`` (loaded or not), or None on timeout.
@@ -323,8 +345,6 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
         domain_id = args.domain_id
     elif args.serve:
         # Served, the graph is for other programs to reach: the domain they default to.
-        from ptpnet_ros.call import default_domain_id
-
         try:
             domain_id = default_domain_id()
         except ValueError as exc:
@@ -425,6 +445,19 @@ def run_cell(args: argparse.Namespace, progress=None) -> dict:
     figures["shutdown_clean"] = all(s["returncode"] == 0 and s["signal"] in (None, "SIGINT")
                                     for s in figures["shutdown"].values())
     return figures
+
+
+def default_domain_id() -> int:
+    """``ROS_DOMAIN_ID`` as rclpy reads it (0 when unset or empty).
+
+    :raises ValueError: naming the variable when it is not a domain id."""
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return 0
+    if not text.isdigit() or int(text) > MAX_DOMAIN_ID:
+        raise ValueError(f"ROS_DOMAIN_ID must be an integer in [0, {MAX_DOMAIN_ID}], got "
+                         f"{text!r}")
+    return int(text)
 
 
 def _claim_domain(domain_id: int, may_move: bool) -> tuple[CellClient, int]:
