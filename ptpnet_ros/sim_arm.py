@@ -361,9 +361,7 @@ class SimArm(Node):
         slack = 1e-9 + LIMIT_TOLERANCE * (limits.upper - limits.lower)
         self._lower, self._upper = limits.lower - slack, limits.upper + slack
         self._velocity = limits.velocity
-        self._default_max_step = self._max_step_at(self.config.setpoint_rate_hz)
-        self._max_step = self._default_max_step
-        self._step_ms = 1e3 / self.config.setpoint_rate_hz
+        self._set_setpoint_rate(self.config.setpoint_rate_hz)
         home = np.array(self.config.home if self.config.home else robot.home)
         if home.shape != (len(self.joint_names),):
             raise ConfigError(f"sim_arm home must have {len(self.joint_names)} joint positions, "
@@ -442,8 +440,11 @@ class SimArm(Node):
                 return
         self._q_cmd = q
 
-    def _max_step_at(self, rate_hz: float) -> np.ndarray:
-        return self._velocity / rate_hz * (1.0 + self.config.velocity_margin) + 1e-9
+    def _set_setpoint_rate(self, rate_hz: float) -> None:
+        """Check the steps between setpoints as ``rate_hz`` apart: the largest step of each
+        joint (``_max_step``) and the period named in a fault (``_step_ms``)."""
+        self._max_step = self._velocity / rate_hz * (1.0 + self.config.velocity_margin) + 1e-9
+        self._step_ms = 1e3 / rate_hz
 
     def _limit_fault(self, q: np.ndarray) -> str:
         """Why the setpoint ``q`` breaks a limit ("" if it does not): the first joint outside
@@ -471,7 +472,7 @@ class SimArm(Node):
             # The motion's own setpoint rate, where the streamer announces it.
             rate = ms.float_value(values, "control_rate_hz")
             if math.isfinite(rate) and rate > 0.0:
-                self._max_step, self._step_ms = self._max_step_at(rate), 1e3 / rate
+                self._set_setpoint_rate(rate)
             start = ms.float_value(values, "path_start_index")
             self._plan = {"stamp": values.get("stamp", ""),
                           "path_start_index": int(start) if math.isfinite(start) else 0}
@@ -520,8 +521,7 @@ class SimArm(Node):
                         self._plan["path_start_index"], ended_by, self._plans.get(stamp),
                         self._fault, self._motion_scene)
         self._rows, self._streamer_sent, self._fault = None, None, ""
-        self._max_step = self._default_max_step
-        self._step_ms = 1e3 / self.config.setpoint_rate_hz
+        self._set_setpoint_rate(self.config.setpoint_rate_hz)
         self._plan = {"stamp": "", "path_start_index": 0}
         # Back to home for the next pick (a simulated reset: the next trajectory is planned
         # from the joint states, so it starts here).
